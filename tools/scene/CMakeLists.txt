@@ -1,4 +1,5 @@
-# tools/scene: the scene directory format (manifest types, validating reader, writer).
+# tools/scene: the scene directory format (manifest types, validating reader, writer) and the
+# nuScenes converter (nuscenes_tables.h, nuscenes_convert.h).
 # Depends on nlohmann-json and Abseil only (no LibTorch, no OpenCV).
 find_package(nlohmann_json 3.9 REQUIRED)
 find_package(absl REQUIRED)
@@ -7,11 +8,13 @@ add_library(mambabev_scene STATIC
   box_util.cpp
   geometry.cpp
   json_cursor.cpp
+  nuscenes_convert.cpp
+  nuscenes_tables.cpp
   scene_io.cpp
 )
 target_include_directories(mambabev_scene PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_scene PUBLIC nlohmann_json::nlohmann_json absl::status absl::statusor
-                      absl::strings)
+                      absl::str_format absl::strings)
 target_compile_options(mambabev_scene PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_scene ${CMAKE_CURRENT_SOURCE_DIR})
@@ -19,4 +22,19 @@ if(TARGET mambabev_scene_scene_io_test)
   # The test reads the example manifest from docs/scene_format.md.
   target_compile_definitions(mambabev_scene_scene_io_test PRIVATE
                              MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()
+
+# A small nuScenes release written by tests (nuscenes_fixture.h); OpenCV writes its JPEGs.
+if(GTest_FOUND)
+  find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+  add_library(mambabev_nuscenes_fixture STATIC nuscenes_fixture.cpp)
+  target_link_libraries(mambabev_nuscenes_fixture PUBLIC mambabev_scene
+                        PRIVATE opencv_core opencv_imgcodecs)
+  target_include_directories(mambabev_nuscenes_fixture PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_compile_options(mambabev_nuscenes_fixture PRIVATE ${MAMBABEV_WARNINGS})
+  foreach(t nuscenes_tables_test nuscenes_convert_test)
+    if(TARGET mambabev_scene_${t})
+      target_link_libraries(mambabev_scene_${t} PRIVATE mambabev_nuscenes_fixture)
+    endif()
+  endforeach()
 endif()

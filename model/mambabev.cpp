@@ -2,8 +2,11 @@
 
 #include "model/encoder/bev_encoder.h"
 #include "model/encoder/bev_geometry.h"
+#include "model/head/agents.h"
 #include "model/head/box_decoder.h"
 #include "model/head/detr_decoder.h"
+#include "model/head/motion_head.h"
+#include "model/head/planning_head.h"
 #include "model/head/prediction_branches.h"
 
 namespace mambabev {
@@ -21,6 +24,30 @@ torch::nn::Sequential MakeCanBusMlp(int64_t c) {
   mlp->push_back("3", torch::nn::ReLU());
   mlp->push_back("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({c})));
   return mlp;
+}
+
+// Decodes one sample's detections from its agents and attaches each detection's forecasts:
+// absolute positions (agent centre + offsets), modes sorted by descending probability.
+Detections DecodeAgentDetections(const BatchOutput& out, int64_t sample, const DecodeOptions& options) {
+  const int64_t last = out.cls_logits.size(0) - 1;
+  const torch::Tensor index = out.agent_query_index[sample];  // [A]
+  const auto at_agents = [&](const torch::Tensor& per_query) {
+    return per_query.index_select(0, index).to(torch::kFloat32);
+  };
+  Detections d = DecodeDetections(at_agents(out.cls_logits[last][sample]),
+                                  at_agents(out.box_codes[last][sample]), options);
+  const torch::Tensor slot = d.query_index;  // agent slots, before mapping back to queries
+  d.query_index = index.index_select(0, slot);
+  if (!out.motion_positions.defined()) return d;
+  const torch::Tensor probs = out.motion_logits[sample].index_select(0, slot).to(torch::kFloat32).softmax(-1);
+  const torch::Tensor order = probs.argsort(-1, /*descending=*/true);  // [K, M]
+  d.forecast_scores = probs.gather(1, order);
+  const torch::Tensor offsets = out.motion_positions[sample].index_select(0, slot).to(torch::kFloat32);
+  const auto& shape = offsets.sizes();  // [K, M, T, 2]
+  const torch::Tensor sorted =
+      offsets.gather(1, order.view({shape[0], shape[1], 1, 1}).expand(shape));
+  d.forecasts = sorted + d.boxes.narrow(1, 0, 2).view({shape[0], 1, 1, 2});
+  return d;
 }
 
 }  // namespace
@@ -61,9 +88,14 @@ class DetectionHeadImpl : public torch::nn::Module {
                                   std::make_shared<PerceptionTransformerImpl>(config, levels));
     cls_branches = register_module("cls_branches", MakeClsBranches(config));
     reg_branches = register_module("reg_branches", MakeRegBranches(config));
-    torch::NoGradGuard no_grad;
-    torch::nn::init::uniform_(row_embed->weight);
-    torch::nn::init::uniform_(col_embed->weight);
+    {
+      torch::NoGradGuard no_grad;
+      torch::nn::init::uniform_(row_embed->weight);
+      torch::nn::init::uniform_(col_embed->weight);
+    }
+    // Last, so that the detection weights drawn from a seed do not depend on these switches.
+    if (config.motion_head) motion_head = register_module("motion_head", MotionHead(config));
+    if (config.planning_head) planning_head = register_module("planning_head", PlanningHead(config));
   }
 
   // BEVFormer's LearnedPositionalEncoding flattened to query order: [HW, C] with
@@ -82,10 +114,43 @@ class DetectionHeadImpl : public torch::nn::Module {
   torch::nn::Embedding row_embed{nullptr}, col_embed{nullptr};
   std::shared_ptr<PerceptionTransformerImpl> transformer;
   torch::nn::ModuleList cls_branches{nullptr}, reg_branches{nullptr};
+  MotionHead motion_head{nullptr};      // registered only with config.motion_head
+  PlanningHead planning_head{nullptr};  // registered only with config.planning_head
 
  private:
+  // Runs the motion and planning heads on the top-scoring agents (no-op when both are off).
+  void RunEndToEndHeads(const BatchInput& input, BatchOutput& out);
+  std::vector<Detections> Decode(const BatchOutput& out) const;
+
   ModelConfig config_;
 };
+
+void DetectionHeadImpl::RunEndToEndHeads(const BatchInput& input, BatchOutput& out) {
+  if (!config_.motion_head && !config_.planning_head) return;
+  const int64_t last = out.cls_logits.size(0) - 1;
+  const Agents agents = SelectAgents(out.cls_logits[last], out.box_codes[last], out.query_features,
+                                     config_.motion_agents());
+  out.agent_query_index = agents.query_index;
+  if (motion_head) {
+    MotionOutput motion = motion_head->forward(agents, out.bev);
+    out.motion_positions = motion.positions;
+    out.motion_logits = motion.mode_logits;
+  }
+  if (planning_head) out.plan = planning_head->forward(agents, out.bev, input.can_bus);
+}
+
+std::vector<Detections> DetectionHeadImpl::Decode(const BatchOutput& out) const {
+  const DecodeOptions options = DecodeOptions::FromConfig(config_);
+  const int64_t last = out.cls_logits.size(0) - 1;
+  if (!out.agent_query_index.defined()) {
+    return DecodeDetectionsBatch(out.cls_logits[last].to(torch::kFloat32),
+                                 out.box_codes[last].to(torch::kFloat32), options);
+  }
+  std::vector<Detections> per_sample;
+  for (int64_t s = 0; s < out.cls_logits.size(1); ++s)
+    per_sample.push_back(DecodeAgentDetections(out, s, options));
+  return per_sample;
+}
 
 BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const LevelShapes& shapes,
                                        const BatchInput& input) {
@@ -122,12 +187,8 @@ BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const Leve
   out.cls_logits = ApplyBranchPerLayer(cls_branches, decoded.hidden_states);
   out.box_codes = BoxCodesFromBranch(decoded.reg_outputs, decoded.references, config_.pc_range);
   out.query_features = decoded.hidden_states[decoded.hidden_states.size(0) - 1];
-  if (!is_training()) {
-    const int64_t last = out.cls_logits.size(0) - 1;
-    out.detections = DecodeDetectionsBatch(out.cls_logits[last].to(torch::kFloat32),
-                                           out.box_codes[last].to(torch::kFloat32),
-                                           DecodeOptions::FromConfig(config_));
-  }
+  RunEndToEndHeads(input, out);
+  if (!is_training()) out.detections = Decode(out);
   return out;
 }
 

@@ -43,6 +43,11 @@ struct Detections {
   torch::Tensor scores;  // [K] float32 in (0, 1)
   torch::Tensor labels;  // [K] int64 index into ClassNames()
   torch::Tensor query_index;  // [K] int64: the decoder query each detection came from
+  // With the motion head (else undefined): per detection, motion_modes forecasts of future_steps
+  // absolute x, y positions in the ego frame (m) at future_step_s, 2 * future_step_s, ...,
+  // modes in descending probability, and the probabilities (softmax over modes).
+  torch::Tensor forecasts;        // [K, modes, steps, 2] float32
+  torch::Tensor forecast_scores;  // [K, modes] float32, each row sums to 1
 };
 
 struct BatchOutput {
@@ -51,6 +56,14 @@ struct BatchOutput {
   torch::Tensor cls_logits;            // [decoder_layers, B, num_queries, num_classes]
   torch::Tensor box_codes;             // [decoder_layers, B, num_queries, 10], cx/cy/cz in metres
   torch::Tensor query_features;        // [B, num_queries, embed_dims]: last decoder layer output
+  // End-to-end heads (undefined when the config has neither): the agents both heads read (the
+  // top config.motion_agents() queries), the motion head's raw outputs (MotionOutput) and the
+  // planning head's trajectories (PlanningHeadImpl::forward). With a head on, detections are
+  // decoded from the agents only (the same top-k: a detection's query is always an agent).
+  torch::Tensor agent_query_index;  // [B, A] int64
+  torch::Tensor motion_positions;   // [B, A, modes, steps, 2]: offsets from the agent centre, m
+  torch::Tensor motion_logits;      // [B, A, modes]
+  torch::Tensor plan;               // [B, kDrivingCommands, steps, 2]: ego frame, m
 };
 
 // BEVFormer's PerceptionTransformer (`pts_bbox_head.transformer`): camera and level embeddings,

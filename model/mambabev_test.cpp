@@ -5,6 +5,7 @@
 #include <set>
 
 #include "model/core/camera_rig.h"
+#include "model/core/weights.h"
 
 namespace mambabev {
 namespace {
@@ -163,6 +164,117 @@ TEST(MambaBEV, BasePresetBuildsWithPaperShapes) {
   EXPECT_EQ(params["pts_bbox_head.transformer.level_embeds"].sizes(), (std::vector<int64_t>{4, 256}));
   EXPECT_TRUE(params.contains("pts_bbox_head.transformer.encoder.layers.5.attentions.0.mambas.3.D"));
   EXPECT_EQ(params["pts_bbox_head.query_embedding.weight"].sizes(), (std::vector<int64_t>{900, 512}));
+}
+
+
+// ---- End-to-end heads (motion forecasting, planning) ----------------------------------------
+
+int64_t CountParameters(const torch::nn::Module& m, const std::string& contains) {
+  int64_t n = 0;
+  for (const auto& p : m.named_parameters())
+    if (p.key().find(contains) != std::string::npos) n += p.value().numel();
+  return n;
+}
+
+TEST(MambaBEV, EndToEndHeadsAreAbsentWhenOff) {
+  MambaBEV model(Preset("small"));
+  EXPECT_EQ(CountParameters(*model, "motion_head"), 0);
+  EXPECT_EQ(CountParameters(*model, "planning_head"), 0);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  const BatchOutput out = model->forward(RandomBatch(Preset("small"), 1, 11));
+  EXPECT_FALSE(out.agent_query_index.defined() || out.motion_positions.defined() || out.plan.defined());
+  EXPECT_FALSE(out.detections[0].forecasts.defined());
+
+  MambaBEV e2e(Preset("small-e2e"));
+  EXPECT_GT(CountParameters(*e2e, "pts_bbox_head.motion_head.traj_branch"), 0);
+  EXPECT_GT(CountParameters(*e2e, "pts_bbox_head.planning_head.plan_branch"), 0);
+}
+
+TEST(MambaBEV, EndToEndPresetKeepsTheDetectionsAndAddsForecastsAndPlans) {
+  const ModelConfig c = Preset("small-e2e");
+  torch::manual_seed(12);
+  MambaBEV detection_only(Preset("small"));
+  torch::manual_seed(12);
+  MambaBEV model(c);
+  detection_only->eval();
+  model->eval();
+  torch::NoGradGuard no_grad;
+  const BatchInput in = RandomBatch(c, 2, 13);
+  const BatchOutput ref = detection_only->forward(in);
+  const BatchOutput out = model->forward(in);
+  const int64_t a = c.motion_agents(), m = c.motion_modes, t = c.future_steps;
+  ASSERT_EQ(out.agent_query_index.sizes(), (std::vector<int64_t>{2, a}));
+  ASSERT_EQ(out.motion_positions.sizes(), (std::vector<int64_t>{2, a, m, t, 2}));
+  ASSERT_EQ(out.motion_logits.sizes(), (std::vector<int64_t>{2, a, m}));
+  ASSERT_EQ(out.plan.sizes(), (std::vector<int64_t>{2, kDrivingCommands, t, 2}));
+  for (int64_t s = 0; s < 2; ++s) {
+    SCOPED_TRACE(s);
+    const Detections& d = out.detections[static_cast<size_t>(s)];
+    // Same seed, same detection weights: the heads change no detection.
+    EXPECT_TRUE(torch::equal(d.boxes, ref.detections[static_cast<size_t>(s)].boxes));
+    EXPECT_TRUE(torch::equal(d.query_index, ref.detections[static_cast<size_t>(s)].query_index));
+    const int64_t k = d.boxes.size(0);
+    ASSERT_GT(k, 0);
+    ASSERT_EQ(d.forecasts.sizes(), (std::vector<int64_t>{k, m, t, 2}));
+    ASSERT_EQ(d.forecast_scores.sizes(), (std::vector<int64_t>{k, m}));
+    EXPECT_TRUE(torch::allclose(d.forecast_scores.sum(1), torch::ones({k}), 1e-5, 1e-5));
+    EXPECT_TRUE((d.forecast_scores.narrow(1, 0, m - 1) >= d.forecast_scores.narrow(1, 1, m - 1)).all().item<bool>());
+    // Detection 0's best mode = its box centre + the raw offsets of its agent's likeliest mode.
+    const int64_t query = d.query_index[0].item<int64_t>();
+    const int64_t slot = (out.agent_query_index[s] == query).nonzero()[0][0].item<int64_t>();
+    const int64_t best = out.motion_logits[s][slot].argmax().item<int64_t>();
+    const torch::Tensor expected = out.motion_positions[s][slot][best] + d.boxes[0].narrow(0, 0, 2);
+    EXPECT_TRUE(torch::allclose(d.forecasts[0][0], expected, 1e-5, 1e-5));
+  }
+}
+
+TEST(MambaBEV, EndToEndHeadWeightsSaveAndLoadWithTheRest) {
+  const ModelConfig c = Preset("small-e2e");
+  torch::manual_seed(14);
+  MambaBEV saved(c);
+  torch::manual_seed(15);
+  MambaBEV loaded(c);
+  const std::string path = testing::TempDir() + "/e2e_weights.safetensors";
+  SaveModule(*saved, path);
+  ASSERT_TRUE(LoadModule(*loaded, path).ok());
+  saved->eval();
+  loaded->eval();
+  torch::NoGradGuard no_grad;
+  const BatchInput in = RandomBatch(c, 1, 16);
+  const BatchOutput a = saved->forward(in), b = loaded->forward(in);
+  EXPECT_TRUE(torch::equal(a.plan, b.plan));
+  EXPECT_TRUE(torch::equal(a.detections[0].forecasts, b.detections[0].forecasts));
+  // A detection-only checkpoint lacks exactly the heads' tensors.
+  const std::string detection_path = testing::TempDir() + "/detection_weights.safetensors";
+  SaveModule(*MambaBEV(Preset("small")), detection_path);
+  const LoadReport report = LoadModule(*loaded, detection_path);
+  EXPECT_FALSE(report.ok());
+  ASSERT_FALSE(report.missing.empty());
+  for (const std::string& name : report.missing)
+    EXPECT_TRUE(name.rfind("pts_bbox_head.motion_head.", 0) == 0 ||
+                name.rfind("pts_bbox_head.planning_head.", 0) == 0)
+        << name;
+  EXPECT_TRUE(report.unexpected.empty());
+}
+
+TEST(MambaBEV, EndToEndHeadsTrain) {
+  const ModelConfig c = Preset("small-e2e");
+  torch::manual_seed(17);
+  MambaBEV model(c);
+  model->train();
+  const BatchOutput out = model->forward(RandomBatch(c, 1, 18));
+  (out.plan.abs().mean() + out.motion_positions.abs().mean() + out.motion_logits.mean()).backward();
+  for (const auto& key : {"pts_bbox_head.motion_head.traj_branch.4.weight",
+                          "pts_bbox_head.motion_head.score_branch.2.weight",
+                          "pts_bbox_head.motion_head.bev_attention.value_proj.weight",
+                          "pts_bbox_head.planning_head.plan_branch.2.weight",
+                          "pts_bbox_head.planning_head.ego_state_mlp.0.weight",
+                          "pts_bbox_head.transformer.decoder.layers.1.attentions.1.value_proj.weight"}) {
+    const torch::Tensor g = model->named_parameters()[key].grad();
+    ASSERT_TRUE(g.defined()) << key;
+    EXPECT_GT(g.abs().sum().item<float>(), 0.0f) << key;
+  }
 }
 
 }  // namespace

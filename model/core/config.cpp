@@ -112,9 +112,17 @@ void ModelConfig::Validate() const {
   if (max_detections > num_queries * num_classes)
     Fail("max_detections", "must not exceed num_queries * num_classes", std::to_string(max_detections));
   if (code_size != 10) Fail("code_size", "must be 10", std::to_string(code_size));
+
+  RequirePositive("motion_modes", motion_modes);
+  RequirePositive("future_steps", future_steps);
+  if (!(future_step_s > 0.0f)) Fail("future_step_s", "must be positive", std::to_string(future_step_s));
 }
 
-ModelConfig Preset(const std::string& name) {
+namespace {
+
+constexpr const char kEndToEndSuffix[] = "-e2e";
+
+ModelConfig DetectionPreset(const std::string& name) {
   ModelConfig c;  // defaults are the tiny preset
   if (name == "tiny") return c;
   if (name == "base") {
@@ -160,10 +168,28 @@ ModelConfig Preset(const std::string& name) {
     c.max_detections = 100;
     return c;
   }
-  throw ConfigError("preset must be one of {tiny, base, small}; was \"" + name + "\"");
+  std::string known;
+  for (const std::string& n : PresetNames()) known += (known.empty() ? "" : ", ") + n;
+  throw ConfigError("preset must be one of {" + known + "}; was \"" + name + "\"");
 }
 
-std::vector<std::string> PresetNames() { return {"tiny", "base", "small"}; }
+}  // namespace
+
+ModelConfig Preset(const std::string& name) {
+  const size_t suffix = sizeof(kEndToEndSuffix) - 1;
+  if (name.size() > suffix && name.compare(name.size() - suffix, suffix, kEndToEndSuffix) == 0) {
+    ModelConfig c = DetectionPreset(name.substr(0, name.size() - suffix));
+    c.name = name;
+    c.motion_head = true;
+    c.planning_head = true;
+    return c;
+  }
+  return DetectionPreset(name);
+}
+
+std::vector<std::string> PresetNames() {
+  return {"tiny", "base", "small", "tiny-e2e", "base-e2e", "small-e2e"};
+}
 
 const std::vector<std::string>& ClassNames() {
   static const std::vector<std::string> kNames = {

@@ -94,6 +94,18 @@ struct ModelConfig {
   std::array<float, 6> post_center_range = {-61.2f, -61.2f, -10.0f, 61.2f, 61.2f, 10.0f};
   int64_t code_size = 10;  // [cx, cy, log w, log l, cz, log h, sin, cos, vx, vy]
 
+  // ---- Motion forecasting and planning (VAD-style heads, model/head/motion_head.h and
+  // planning_head.h). Off in the detection presets; on in their "-e2e" variants. Both heads read
+  // the top min(max_detections, num_queries) queries of the last decoder layer as agents.
+  bool motion_head = false;    // motion_modes forecasts of future_steps positions per agent
+  bool planning_head = false;  // one ego trajectory of future_steps positions per driving command
+  int64_t motion_modes = 6;
+  int64_t future_steps = 6;
+  float future_step_s = 0.5f;  // seconds between consecutive future positions (nuScenes: 2 Hz)
+
+  // Agents the motion and planning heads read: the top-scoring queries.
+  int64_t motion_agents() const { return max_detections < num_queries ? max_detections : num_queries; }
+
   // Metres per BEV cell along x and y.
   float cell_size_x() const { return (pc_range[3] - pc_range[0]) / static_cast<float>(bev_w); }
   float cell_size_y() const { return (pc_range[4] - pc_range[1]) / static_cast<float>(bev_h); }
@@ -102,12 +114,17 @@ struct ModelConfig {
   void Validate() const;
 };
 
-// Built-in presets: "tiny" and "base" (the paper's), "small" (tests and CPU demos).
+// Built-in presets: "tiny" and "base" (the paper's), "small" (tests and CPU demos), and each of
+// them with the motion and planning heads on: "tiny-e2e", "base-e2e", "small-e2e".
 // Throws ConfigError for an unknown name.
 ModelConfig Preset(const std::string& name);
 std::vector<std::string> PresetNames();
 
 // The nuScenes detection classes in the model's output order.
 const std::vector<std::string>& ClassNames();
+
+// The planning head's driving commands, in its output order (VAD's).
+enum class DrivingCommand { kTurnRight = 0, kTurnLeft = 1, kGoStraight = 2 };
+inline constexpr int64_t kDrivingCommands = 3;
 
 }  // namespace mambabev

@@ -66,6 +66,11 @@ void VisitFields(Config& c, Visitor& v) {
   v.Field("max_detections", c.max_detections);
   v.Field("post_center_range", c.post_center_range);
   v.Field("code_size", c.code_size);
+  v.Field("motion_head", c.motion_head);
+  v.Field("planning_head", c.planning_head);
+  v.Field("motion_modes", c.motion_modes);
+  v.Field("future_steps", c.future_steps);
+  v.Field("future_step_s", c.future_step_s);
 }
 
 // ---- Enum spellings ---------------------------------------------------------------------------

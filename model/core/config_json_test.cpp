@@ -58,6 +58,11 @@ void ExpectSameConfig(const ModelConfig& a, const ModelConfig& b) {
   EXPECT_EQ(a.max_detections, b.max_detections);
   EXPECT_EQ(a.post_center_range, b.post_center_range);
   EXPECT_EQ(a.code_size, b.code_size);
+  EXPECT_EQ(a.motion_head, b.motion_head);
+  EXPECT_EQ(a.planning_head, b.planning_head);
+  EXPECT_EQ(a.motion_modes, b.motion_modes);
+  EXPECT_EQ(a.future_steps, b.future_steps);
+  EXPECT_EQ(a.future_step_s, b.future_step_s);
 }
 
 // A valid config in which every field differs from the tiny preset.
@@ -107,6 +112,11 @@ ModelConfig EveryFieldChanged() {
   c.max_detections = 40;
   c.post_center_range = {-50.0f, -45.0f, -8.0f, 50.0f, 45.0f, 8.0f};
   c.code_size = 10;  // fixed by Validate()
+  c.motion_head = true;
+  c.planning_head = true;
+  c.motion_modes = 3;
+  c.future_steps = 4;
+  c.future_step_s = 0.25f;
   c.Validate();
   return c;
 }
@@ -149,7 +159,8 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
       "pillar_points", "sca_heads", "sca_points", "dropout", "temporal_fusion", "fusion",
       "fusion_window", "scan_directions", "temporal_mamba_dim", "temporal_dropout", "mamba",
       "decoder_layers", "num_queries", "num_classes", "query_interaction", "decoder_heads",
-      "decoder_points", "max_detections", "post_center_range", "code_size"};
+      "decoder_points", "max_detections", "post_center_range", "code_size", "motion_head",
+      "planning_head", "motion_modes", "future_steps", "future_step_s"};
   // clang-format on
   EXPECT_EQ(keys, expected);
   EXPECT_EQ(j.Find("mamba")->Dump(),
@@ -179,6 +190,24 @@ TEST(ConfigJsonTest, PresetIsTheBaseAndFieldsOverride) {
   EXPECT_EQ(ConfigFromJson(json::Parse(R"({"preset": "base", "name": "mine"})")).name, "mine");
 }
 
+TEST(ConfigTest, EndToEndPresetsAreTheDetectionPresetsWithBothHeads) {
+  for (const std::string name : {"tiny", "base", "small"}) {
+    SCOPED_TRACE(name);
+    const ModelConfig detection = Preset(name);
+    ModelConfig e2e = Preset(name + std::string("-e2e"));
+    EXPECT_FALSE(detection.motion_head || detection.planning_head);
+    EXPECT_TRUE(e2e.motion_head && e2e.planning_head);
+    EXPECT_EQ(e2e.name, name + std::string("-e2e"));
+    e2e.name = detection.name;
+    e2e.motion_head = e2e.planning_head = false;
+    ExpectSameConfig(e2e, detection);
+  }
+  EXPECT_THROW(Preset("small-e2e-e2e"), ConfigError);
+  EXPECT_THROW(Preset("-e2e"), ConfigError);
+  EXPECT_EQ(Preset("tiny").motion_agents(), 300);   // max_detections < num_queries
+  EXPECT_EQ(Preset("small").motion_agents(), 100);  // max_detections == num_queries
+}
+
 TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"bev_height": 50})"), "bev_height: unknown field");
   EXPECT_EQ(ErrorOf(R"({"mamba": {"d_sate": 16}})"), "mamba.d_sate: unknown field");
@@ -200,7 +229,7 @@ TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"dropout": 1e39})"),
             "dropout: expected a number within float range, got 1e+39");
   EXPECT_EQ(ErrorOf(R"({"preset": 3})"), "preset: expected string, got integer");
-  EXPECT_CONTAINS(ErrorOf(R"({"preset": "huge"})"), "preset must be one of {tiny, base, small}");
+  EXPECT_CONTAINS(ErrorOf(R"({"preset": "huge"})"), "preset must be one of {tiny, base, small, tiny-e2e, base-e2e, small-e2e}");
   EXPECT_EQ(ErrorOf("[]"), "config: expected object, got array");
 }
 
@@ -208,6 +237,9 @@ TEST(ConfigJsonTest, InvalidValuesFailValidation) {
   EXPECT_CONTAINS(ErrorOf(R"({"bev_h": 0})"), "bev_h");
   EXPECT_CONTAINS(ErrorOf(R"({"mamba": {"headdim": 48}})"), "mamba.headdim");
   EXPECT_CONTAINS(ErrorOf(R"({"fusion_window": 4})"), "fusion_window");
+  EXPECT_CONTAINS(ErrorOf(R"({"motion_modes": 0})"), "motion_modes must be positive");
+  EXPECT_CONTAINS(ErrorOf(R"({"future_steps": -1})"), "future_steps must be positive");
+  EXPECT_CONTAINS(ErrorOf(R"({"future_step_s": 0})"), "future_step_s must be positive");
 }
 
 class ConfigFileTest : public testing::Test {

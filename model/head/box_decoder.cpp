@@ -74,8 +74,12 @@ Detections DecodeDetections(const torch::Tensor& cls_logits, const torch::Tensor
   const torch::Tensor keep = (centres >= low).all(1) & (centres <= high).all(1) &
                              (top_scores >= options.score_threshold);
   const torch::Tensor kept = keep.nonzero().squeeze(1);
-  return Detections{boxes.index_select(0, kept), top_scores.index_select(0, kept),
-                    labels.index_select(0, kept), queries.index_select(0, kept)};
+  Detections out;
+  out.boxes = boxes.index_select(0, kept);
+  out.scores = top_scores.index_select(0, kept);
+  out.labels = labels.index_select(0, kept);
+  out.query_index = queries.index_select(0, kept);
+  return out;
 }
 
 std::vector<Detections> DecodeDetectionsBatch(const torch::Tensor& cls_logits,

@@ -1,6 +1,7 @@
 #include "tools/scene_cli/scene_cli.h"
 
 #include "tools/scene_cli/exit_codes.h"
+#include "tools/scene_cli/nuscenes_cli.h"
 #include "tools/synth/synth_cli.h"
 
 namespace mambabev {
@@ -15,6 +16,7 @@ struct Subcommand {
 
 // One row per subcommand; args passed to `run` start with the subcommand's name.
 constexpr Subcommand kSubcommands[] = {
+    {"nuscenes", &NuScenesUsage, &RunNuScenesCommand},
     {"synth", &SynthUsage, &RunSynthCommand},
 };
 

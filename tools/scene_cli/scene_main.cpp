@@ -1,4 +1,4 @@
-// mambabev-scene: scene directories from synthetic worlds (and other sources; scene_cli.cpp).
+// mambabev-scene: scene directories from nuScenes releases and synthetic worlds (scene_cli.cpp).
 #include <iostream>
 #include <string>
 #include <vector>

@@ -1,0 +1,117 @@
+#include "tools/scene_cli/nuscenes_cli.h"
+
+#include <map>
+#include <set>
+#include <utility>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "tools/scene/nuscenes_convert.h"
+#include "tools/scene/status_macros.h"
+#include "tools/scene_cli/exit_codes.h"
+
+namespace mambabev {
+
+namespace {
+
+constexpr char kUsage[] =
+    "  mambabev-scene nuscenes --dataroot=DIR --version=v1.0-mini --out=DIR [--scenes=NAME,...]\n"
+    "    Converts a nuScenes release (DIR/VERSION/*.json tables, DIR/samples/CAM_*/ images) into\n"
+    "    one scene directory per nuScenes scene, OUT/<scene name>, keyframes only, with ground\n"
+    "    truth as the devkit derives it. Images are hard-linked (copied across file systems).\n"
+    "    --scenes: comma-separated scene names (default: every scene of the release).\n";
+
+struct NuScenesRequest {
+  std::string dataroot;
+  std::string version;
+  std::string out_dir;
+  std::vector<std::string> scenes;  // empty: all
+};
+
+absl::StatusOr<NuScenesRequest> ParseRequest(const std::vector<std::string>& args) {
+  static const std::set<std::string> kAllowed = {"dataroot", "version", "out", "scenes"};
+  std::map<std::string, std::string> flags;
+  for (size_t i = 1; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    const size_t eq = a.find('=');
+    if (a.rfind("--", 0) != 0 || eq == std::string::npos) {
+      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
+    }
+    const std::string key = a.substr(2, eq - 2);
+    if (!kAllowed.count(key)) {
+      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key, " for nuscenes"));
+    }
+    if (!flags.emplace(key, a.substr(eq + 1)).second) {
+      return absl::InvalidArgumentError(absl::StrCat("--", key, " given twice"));
+    }
+  }
+  for (const char* required : {"dataroot", "version", "out"}) {
+    if (!flags.count(required) || flags[required].empty()) {
+      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
+    }
+  }
+  NuScenesRequest r;
+  r.dataroot = flags["dataroot"];
+  r.version = flags["version"];
+  r.out_dir = flags["out"];
+  if (flags.count("scenes")) {
+    r.scenes = absl::StrSplit(flags["scenes"], ',');
+    for (const std::string& name : r.scenes) {
+      if (name.empty()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("--scenes: empty scene name in \"", flags["scenes"], "\""));
+      }
+    }
+  }
+  return r;
+}
+
+// Ground-truth boxes and bicycle racks over the scene's frames.
+std::pair<size_t, size_t> CountLabels(const Scene& scene) {
+  size_t boxes = 0, racks = 0;
+  for (const Frame& f : scene.frames) {
+    if (!f.ground_truth.has_value()) continue;
+    boxes += f.ground_truth->boxes.size();
+    racks += f.ground_truth->bicycle_racks.size();
+  }
+  return {boxes, racks};
+}
+
+}  // namespace
+
+const char* NuScenesUsage() { return kUsage; }
+
+int RunNuScenesCommand(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  const absl::StatusOr<NuScenesRequest> request = ParseRequest(args);
+  if (!request.ok()) {
+    err << "mambabev-scene nuscenes: " << request.status().message() << "\nusage:\n" << kUsage;
+    return kSceneExitBadInput;
+  }
+  const absl::StatusOr<NuScenesTables> tables =
+      LoadNuScenesTables(request->dataroot, request->version);
+  if (!tables.ok()) {
+    err << "mambabev-scene nuscenes: " << tables.status().message() << "\n";
+    return kSceneExitBadInput;
+  }
+  const absl::StatusOr<std::vector<ConvertedScene>> scenes =
+      ConvertNuScenes(*tables, request->dataroot, request->scenes);
+  if (!scenes.ok()) {
+    err << "mambabev-scene nuscenes: " << scenes.status().message() << "\n";
+    return kSceneExitBadInput;
+  }
+  for (const ConvertedScene& s : *scenes) {
+    const absl::Status written = WriteConvertedScene(s, request->out_dir);
+    if (!written.ok()) {
+      err << "mambabev-scene nuscenes: " << written.message() << "\n";
+      return kSceneExitFailure;
+    }
+    const auto [boxes, racks] = CountLabels(s.scene);
+    out << absl::StrFormat("%s/%s: %d frames, %d boxes, %d bicycle racks\n", request->out_dir,
+                           s.scene.name, s.scene.frames.size(), boxes, racks);
+  }
+  return kSceneExitOk;
+}
+
+}  // namespace mambabev

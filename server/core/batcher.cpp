@@ -103,7 +103,8 @@ absl::Status Batcher::Submit(FrameRequest frame, Callback done) {
   if (!done) return absl::InvalidArgumentError("Submit: the done callback must be set");
   absl::Status valid = validator_.Validate(frame);
   if (!valid.ok()) {
-    observer_->OnRejected(RejectReason::kInvalidFrame);
+    observer_->OnRejected(absl::IsFailedPrecondition(valid) ? RejectReason::kMissingHead
+                                                            : RejectReason::kInvalidFrame);
     return valid;
   }
   return Admit(std::move(frame), std::move(done));
@@ -275,7 +276,10 @@ void Batcher::RunBatch(Batch batch) {
           r.session_id = f.request.session_id;
           r.frame_index = steps[runnable[k]].frame_index;
           r.timestamp_us = f.request.timestamp_us;
-          r.detections = ToFrameDetections((*results)[k].detections, f.request.options, f.request.ego_pose);
+          const ModelResult& out = (*results)[k];
+          const FutureClock clock{f.request.timestamp_us, out.future_step_us};
+          r.detections = ToFrameDetections(out.detections, f.request.options, f.request.ego_pose, clock);
+          AttachPlans(out.plan, f.request, clock, r);
           r.used_history = steps[runnable[k]].use_history;
           r.batch_size = static_cast<int>(samples.size());
           frame_results.push_back(std::move(r));

@@ -1,11 +1,14 @@
-// From the model's decoded detections to the FrameResult's: per-frame score threshold and count,
-// class names, nuScenes default attributes, and boxes in the global frame.
+// From the model's decoded outputs to the FrameResult's: per-frame score threshold and count,
+// class names, nuScenes default attributes, boxes in the global frame, and the end-to-end heads'
+// forecasts and planned trajectories with their timestamps.
 //
 // Threading: pure functions.
 #pragma once
 
 #include <string>
 #include <vector>
+
+#include <ATen/core/Tensor.h>
 
 #include "model/mambabev.h"
 #include "server/core/frame.h"
@@ -17,8 +20,21 @@ namespace mambabev::server {
 // (ClassNames()), the default attribute for its class and ego-frame speed hypot(vx, vy)
 // (DefaultAttribute), and, when options.want_global, its global box
 // (BoxToGlobal with `ego_pose`).
+//
+// With options.want_forecasts (and detections.forecasts defined), each detection also gets its
+// forecasts: one per mode, in the model's order (descending probability), points timed by `clock`.
+struct FutureClock {
+  int64_t frame_timestamp_us = 0;  // point t (0-based) is at frame_timestamp_us + (t + 1) * step_us
+  int64_t step_us = 0;
+};
 std::vector<Detection> ToFrameDetections(const Detections& detections, const FrameOptions& options,
-                                         const Pose& ego_pose);
+                                         const Pose& ego_pose, const FutureClock& clock = {});
+
+// With request.options.want_plan: result.plan is the trajectory of request.command, and with
+// want_all_plans result.all_plans holds all three in DrivingCommand order. `plan` is the planning
+// head's [kDrivingCommands, steps, 2] output for this frame (ego frame, m). No-op without want_plan.
+void AttachPlans(const at::Tensor& plan, const FrameRequest& request, const FutureClock& clock,
+                 FrameResult& result);
 
 // Above this speed an object counts as moving for its default attribute (metrics.md).
 constexpr double kMovingSpeedMps = 0.2;

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "model/core/config.h"
 #include "model/core/ego_motion.h"
 
 namespace mambabev::server {
@@ -27,13 +28,14 @@ struct CameraInput {
   Pose cam_to_ego;
 };
 
-enum class DrivingCommand { kTurnRight = 0, kTurnLeft = 1, kGoStraight = 2 };
+using mambabev::DrivingCommand;  // the planning head's command order (model/core/config.h)
 
 struct FrameOptions {
   float score_threshold = 0.0f;  // drop detections below this score, in [0, 1]
   int max_detections = 0;        // 0: the model's max_detections
   bool want_forecasts = false;   // motion forecasts per detection (needs the motion head)
   bool want_plan = false;        // planned ego trajectory (needs the planning head)
+  bool want_all_plans = false;   // with want_plan: the trajectories of all three commands too
   bool want_global = false;      // also return boxes in the global frame
 };
 
@@ -61,6 +63,25 @@ struct Box3d {
   std::array<double, 2> velocity{};  // vx, vy m/s
 };
 
+// A future position: time (the frame's sensor clock, microseconds) and x, y in metres.
+struct TrajectoryPoint {
+  int64_t timestamp_us = 0;
+  std::array<double, 2> ego{};                   // this frame's ego frame
+  std::optional<std::array<double, 2>> global;  // when options.want_global
+};
+
+// One motion mode of a detection.
+struct Forecast {
+  float probability = 0.0f;              // softmax over the detection's modes
+  std::vector<TrajectoryPoint> points;   // future_steps points, 1 step apart
+};
+
+// The ego vehicle's planned path under one driving command.
+struct PlannedTrajectory {
+  DrivingCommand command = DrivingCommand::kGoStraight;
+  std::vector<TrajectoryPoint> points;  // future_steps points, 1 step apart
+};
+
 struct Detection {
   int label = 0;              // index into ClassNames()
   std::string class_name;
@@ -68,6 +89,7 @@ struct Detection {
   Box3d ego;                  // ego frame of this frame
   std::optional<Box3d> global;  // when options.want_global
   std::string attribute;      // nuScenes default attribute from class and speed ("" if none)
+  std::vector<Forecast> forecasts;  // when options.want_forecasts: descending probability
 };
 
 struct StageTimings {
@@ -85,6 +107,8 @@ struct FrameResult {
   bool used_history = false;  // the previous BEV map was fused into this frame
   int batch_size = 0;         // frames in the batch this one ran in
   StageTimings timings;
+  std::optional<PlannedTrajectory> plan;   // when options.want_plan: for the frame's command
+  std::vector<PlannedTrajectory> all_plans;  // when want_all_plans: every command, in enum order
 };
 
 }  // namespace mambabev::server

@@ -74,11 +74,17 @@ absl::Status CheckOptions(const FrameOptions& o, const FrameValidatorOptions& li
                    absl::StrCat("must be in [0, ", limits.max_detections, "] (0: the model's ",
                                 limits.max_detections, "); was ", o.max_detections));
   }
+  if (o.want_all_plans && !o.want_plan) {
+    return Invalid("options.want_all_plans", "needs options.want_plan");
+  }
+  // A request the model cannot serve at all (not a malformed field): FAILED_PRECONDITION.
   if (o.want_forecasts && !limits.has_motion_head) {
-    return Invalid("options.want_forecasts", "this model has no motion head");
+    return absl::FailedPreconditionError(
+        "options.want_forecasts: this model has no motion head (ModelInfo.has_motion_head)");
   }
   if (o.want_plan && !limits.has_planning_head) {
-    return Invalid("options.want_plan", "this model has no planning head");
+    return absl::FailedPreconditionError(
+        "options.want_plan: this model has no planning head (ModelInfo.has_planning_head)");
   }
   return absl::OkStatus();
 }

@@ -23,13 +23,15 @@ std::string Encode(const std::string& ext, int width, int height) {
 
 FrameRequest ValidFrame() { return testing::TestFrame("scene-1_a:b.c", 1000, true, 6); }
 
-FrameValidator SixCameraValidator() {
+FrameValidatorOptions SixCameraOptions() {
   FrameValidatorOptions o = testing::TestValidatorOptions(6);
   o.max_image_width_px = 64;
   o.max_image_height_px = 32;
   o.max_encoded_image_bytes = 4096;
-  return FrameValidator::Create(o).value();
+  return o;
 }
+
+FrameValidator SixCameraValidator() { return FrameValidator::Create(SixCameraOptions()).value(); }
 
 struct Case {
   const char* name;
@@ -124,10 +126,8 @@ TEST(FrameValidatorTest, EveryRuleIsInvalidArgumentNamingTheField) {
        "options.score_threshold: must be in [0, 1]"},
       {"max detections", [](FrameRequest& f) { f.options.max_detections = 101; },
        "options.max_detections: must be in [0, 100]"},
-      {"forecasts", [](FrameRequest& f) { f.options.want_forecasts = true; },
-       "options.want_forecasts: this model has no motion head"},
-      {"plan", [](FrameRequest& f) { f.options.want_plan = true; },
-       "options.want_plan: this model has no planning head"},
+      {"all plans", [](FrameRequest& f) { f.options.want_all_plans = true; },
+       "options.want_all_plans: needs options.want_plan"},
   };
   const FrameValidator v = SixCameraValidator();
   for (const Case& c : cases) {
@@ -137,6 +137,27 @@ TEST(FrameValidatorTest, EveryRuleIsInvalidArgumentNamingTheField) {
     EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << c.name;
     EXPECT_EQ(s.message().rfind(c.message_prefix, 0), 0u) << c.name << ": " << s.message();
   }
+}
+
+TEST(FrameValidatorTest, ForecastsAndPlansNeedTheHeads) {
+  FrameRequest forecasts = ValidFrame();
+  forecasts.options.want_forecasts = true;
+  FrameRequest plan = ValidFrame();
+  plan.options.want_plan = true;
+  plan.options.want_all_plans = true;
+  const FrameValidator without = SixCameraValidator();
+  EXPECT_EQ(without.Validate(forecasts),
+            absl::FailedPreconditionError(
+                "options.want_forecasts: this model has no motion head (ModelInfo.has_motion_head)"));
+  EXPECT_EQ(without.Validate(plan),
+            absl::FailedPreconditionError(
+                "options.want_plan: this model has no planning head (ModelInfo.has_planning_head)"));
+  FrameValidatorOptions o = SixCameraOptions();
+  o.has_motion_head = true;
+  EXPECT_TRUE(FrameValidator::Create(o)->Validate(forecasts).ok());
+  EXPECT_EQ(FrameValidator::Create(o)->Validate(plan).code(), absl::StatusCode::kFailedPrecondition);
+  o.has_planning_head = true;
+  EXPECT_TRUE(FrameValidator::Create(o)->Validate(plan).ok());
 }
 
 TEST(FrameValidatorTest, CreateValidatesOptions) {

@@ -33,6 +33,10 @@ struct ModelSample {
 struct ModelResult {
   Detections detections;  // ego frame, descending score, at most the model's max_detections
   at::Tensor bev;         // [bev_h * bev_w, embed_dims] float32, owning its storage (not a view)
+  // With the planning head: [kDrivingCommands, future_steps, 2] float32 CPU, ego frame (m).
+  at::Tensor plan;
+  // Time between consecutive forecast / plan positions, microseconds (0 without either head).
+  int64_t future_step_us = 0;
 };
 
 class InferenceModel {

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
 #include <optional>
 #include <thread>
 
@@ -17,6 +18,20 @@ torch::Tensor Mat4Tensor(const Mat4& m) {
   for (int i = 0; i < 4; ++i)
     for (int j = 0; j < 4; ++j) a[i][j] = static_cast<float>(m[static_cast<size_t>(i)][static_cast<size_t>(j)]);
   return t;
+}
+
+// The detections moved to the CPU (forecasts too, when the model has the motion head).
+Detections OnCpu(const Detections& d) {
+  Detections out;
+  out.boxes = d.boxes.cpu();
+  out.scores = d.scores.cpu();
+  out.labels = d.labels.cpu();
+  out.query_index = d.query_index.cpu();
+  if (d.forecasts.defined()) {
+    out.forecasts = d.forecasts.cpu();
+    out.forecast_scores = d.forecast_scores.cpu();
+  }
+  return out;
 }
 
 }  // namespace
@@ -75,11 +90,15 @@ absl::StatusOr<std::vector<ModelResult>> MambaBevInferenceModel::Run(
   try {
     c10::InferenceMode inference_mode;
     const BatchOutput out = model_.network->forward(Stack(batch));
+    const ModelConfig& c = model_.network->config();
+    const int64_t future_step_us =
+        c.motion_head || c.planning_head ? std::llround(static_cast<double>(c.future_step_s) * 1e6) : 0;
     std::vector<ModelResult> results(batch.size());
     for (size_t i = 0; i < batch.size(); ++i) {
-      const Detections& d = out.detections[i];
-      results[i].detections = {d.boxes.cpu(), d.scores.cpu(), d.labels.cpu(), d.query_index.cpu()};
+      results[i].detections = OnCpu(out.detections[i]);
       results[i].bev = out.bev[static_cast<int64_t>(i)].clone();
+      if (out.plan.defined()) results[i].plan = out.plan[static_cast<int64_t>(i)].to(torch::kCPU, torch::kFloat32);
+      results[i].future_step_us = future_step_us;
     }
     return results;
   } catch (const std::exception& e) {

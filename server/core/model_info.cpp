@@ -1,5 +1,7 @@
 #include "server/core/model_info.h"
 
+#include <cmath>
+
 namespace mambabev::server {
 
 ModelInfo MakeModelInfo(const ModelConfig& config, const std::vector<std::string>& camera_names,
@@ -22,6 +24,13 @@ ModelInfo MakeModelInfo(const ModelConfig& config, const std::vector<std::string
   info.max_detections = config.max_detections;
   info.weights_identity = weights_identity;
   info.bev_state_bytes_fp32 = config.bev_h * config.bev_w * config.embed_dims * 4;
+  info.motion_head = config.motion_head;
+  info.planning_head = config.planning_head;
+  info.motion_modes = config.motion_head ? config.motion_modes : 0;
+  if (config.motion_head || config.planning_head) {
+    info.future_steps = config.future_steps;
+    info.future_step_us = std::llround(static_cast<double>(config.future_step_s) * 1e6);
+  }
   return info;
 }
 

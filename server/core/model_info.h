@@ -31,6 +31,11 @@ struct ModelInfo {
   // SHA-256 of the weights file (64 hex digits), or "random-init:seed=N" for seeded random weights.
   std::string weights_identity;
   int64_t bev_state_bytes_fp32 = 0;      // one session's BEV map in float32
+  bool motion_head = false;              // forecasts can be asked for
+  bool planning_head = false;            // plans can be asked for
+  int64_t motion_modes = 0;              // forecasts per detection (0 without the motion head)
+  int64_t future_steps = 0;              // points per forecast / plan (0 without either head)
+  int64_t future_step_us = 0;            // their spacing, microseconds
 };
 
 // Fills ModelInfo from a validated config. camera_names.size() should equal config.num_cameras.

@@ -6,6 +6,8 @@ const char* ToString(RejectReason reason) {
   switch (reason) {
     case RejectReason::kInvalidFrame:
       return "invalid_frame";
+    case RejectReason::kMissingHead:
+      return "missing_head";
     case RejectReason::kUnknownSession:
       return "unknown_session";
     case RejectReason::kStaleTimestamp:
@@ -57,6 +59,7 @@ absl::StatusCode StatusCodeOf(RejectReason reason) {
     case RejectReason::kInvalidFrame:
       return absl::StatusCode::kInvalidArgument;
     case RejectReason::kUnknownSession:
+    case RejectReason::kMissingHead:
       return absl::StatusCode::kFailedPrecondition;
     case RejectReason::kStaleTimestamp:
       return absl::StatusCode::kOutOfRange;

@@ -20,6 +20,7 @@ namespace mambabev::server {
 // Why Submit refused a frame (nothing was taken).
 enum class RejectReason {
   kInvalidFrame,      // INVALID_ARGUMENT: a field failed validation
+  kMissingHead,       // FAILED_PRECONDITION: forecasts or a plan asked of a model without the head
   kUnknownSession,    // FAILED_PRECONDITION: no such session and no start_of_scene
   kStaleTimestamp,    // OUT_OF_RANGE: timestamp not after the session's previous frame
   kQueueFull,         // RESOURCE_EXHAUSTED: max_queued_frames reached

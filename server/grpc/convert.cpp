@@ -48,6 +48,38 @@ absl::StatusOr<ImageEncoding> EncodingFromProto(v1::ImageEncoding encoding,
   }
 }
 
+v1::DrivingCommand CommandToProto(DrivingCommand command) {
+  switch (command) {
+    case DrivingCommand::kTurnRight:
+      return v1::DRIVING_COMMAND_TURN_RIGHT;
+    case DrivingCommand::kTurnLeft:
+      return v1::DRIVING_COMMAND_TURN_LEFT;
+    case DrivingCommand::kGoStraight:
+      return v1::DRIVING_COMMAND_GO_STRAIGHT;
+  }
+  return v1::DRIVING_COMMAND_UNSPECIFIED;
+}
+
+void PointsToProto(const std::vector<TrajectoryPoint>& points,
+                   google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* out) {
+  out->Reserve(static_cast<int>(points.size()));
+  for (const TrajectoryPoint& p : points) {
+    v1::TrajectoryPoint* q = out->Add();
+    q->set_timestamp_us(p.timestamp_us);
+    q->mutable_ego_position()->set_x(p.ego[0]);
+    q->mutable_ego_position()->set_y(p.ego[1]);
+    if (p.global.has_value()) {
+      q->mutable_global_position()->set_x((*p.global)[0]);
+      q->mutable_global_position()->set_y((*p.global)[1]);
+    }
+  }
+}
+
+void PlanToProto(const PlannedTrajectory& plan, v1::PlannedTrajectory* out) {
+  out->set_command(CommandToProto(plan.command));
+  PointsToProto(plan.points, out->mutable_points());
+}
+
 absl::StatusOr<DrivingCommand> CommandFromProto(v1::DrivingCommand command) {
   switch (command) {
     case v1::DRIVING_COMMAND_UNSPECIFIED:
@@ -146,6 +178,7 @@ absl::StatusOr<FrameRequest> FrameFromProto(v1::Frame&& frame, absl::string_view
   out.options.want_forecasts = options.want_forecasts();
   out.options.want_plan = options.want_plan();
   out.options.want_global = options.want_global();
+  out.options.want_all_plans = options.want_all_plans();
   return out;
 }
 
@@ -171,7 +204,14 @@ void ResultToProto(const FrameResult& result, v1::FrameResult* out) {
     BoxToProto(d.ego, p->mutable_ego_box());
     if (d.global.has_value()) BoxToProto(*d.global, p->mutable_global_box());
     p->set_attribute(d.attribute);
+    for (const Forecast& f : d.forecasts) {
+      v1::Forecast* forecast = p->add_forecasts();
+      forecast->set_probability(f.probability);
+      PointsToProto(f.points, forecast->mutable_points());
+    }
   }
+  if (result.plan.has_value()) PlanToProto(*result.plan, out->mutable_plan());
+  for (const PlannedTrajectory& plan : result.all_plans) PlanToProto(plan, out->add_all_plans());
 }
 
 v1::SessionInfo SessionInfoToProto(const SessionInfo& info) {
@@ -188,8 +228,7 @@ v1::SessionInfo SessionInfoToProto(const SessionInfo& info) {
   return out;
 }
 
-v1::ModelInfo ModelInfoToProto(const ModelInfo& info, int max_batch_size, bool has_motion_head,
-                               bool has_planning_head) {
+v1::ModelInfo ModelInfoToProto(const ModelInfo& info, int max_batch_size) {
   v1::ModelInfo out;
   out.set_preset(info.preset);
   for (const std::string& name : info.class_names) out.add_class_names(name);
@@ -211,8 +250,11 @@ v1::ModelInfo ModelInfoToProto(const ModelInfo& info, int max_batch_size, bool h
   out.set_max_batch_size(max_batch_size);
   out.set_embed_dims(static_cast<int32_t>(info.embed_dims));
   out.set_state_bytes_per_session(info.bev_state_bytes_fp32);
-  out.set_has_motion_head(has_motion_head);
-  out.set_has_planning_head(has_planning_head);
+  out.set_has_motion_head(info.motion_head);
+  out.set_has_planning_head(info.planning_head);
+  out.set_future_steps(static_cast<int32_t>(info.future_steps));
+  out.set_future_step_us(info.future_step_us);
+  out.set_motion_modes(static_cast<int32_t>(info.motion_modes));
   return out;
 }
 

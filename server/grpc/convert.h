@@ -45,14 +45,14 @@ absl::StatusOr<std::string> ResolveSessionId(absl::string_view in_message,
 absl::StatusOr<FrameRequest> FrameFromProto(v1::Frame&& frame, absl::string_view tenant,
                                             absl::string_view metadata_session_id);
 
-// Fills `out` (cleared first) from `result`; status OK. Global boxes are written when present.
+// Fills `out` (cleared first) from `result`; status OK. Global boxes, forecasts, plans and global
+// trajectory points are written when present.
 void ResultToProto(const FrameResult& result, v1::FrameResult* out);
 
 // Session and model descriptions.
 v1::SessionInfo SessionInfoToProto(const SessionInfo& info);
-// `max_batch_size` and the head flags come from the batcher's and the validator's options.
-v1::ModelInfo ModelInfoToProto(const ModelInfo& info, int max_batch_size, bool has_motion_head,
-                               bool has_planning_head);
+// `max_batch_size` comes from the batcher's options.
+v1::ModelInfo ModelInfoToProto(const ModelInfo& info, int max_batch_size);
 
 // A per-frame status: same code and message; `retry_delay_ms` only for RESOURCE_EXHAUSTED.
 v1::Status StatusToProto(const absl::Status& status, int64_t retry_delay_ms);

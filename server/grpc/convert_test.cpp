@@ -201,6 +201,36 @@ TEST(ResultToProtoTest, ConvertsEveryField) {
   EXPECT_EQ(out.detections(1).attribute(), "");
 }
 
+TEST(ResultToProtoTest, ConvertsForecastsAndPlans) {
+  FrameResult result = MakeResult();
+  TrajectoryPoint p1{2'500'000, {3.0, 2.5}, std::array<double, 2>{103.0, 202.5}};
+  TrajectoryPoint p2{3'000'000, {5.0, 3.0}, std::nullopt};
+  result.detections[0].forecasts = {{0.7f, {p1, p2}}, {0.3f, {p2, p1}}};
+  result.plan = PlannedTrajectory{DrivingCommand::kTurnLeft, {p2}};
+  result.all_plans = {{DrivingCommand::kTurnRight, {p1}}, {DrivingCommand::kTurnLeft, {p2}},
+                      {DrivingCommand::kGoStraight, {p1, p2}}};
+  v1::FrameResult out;
+  ResultToProto(result, &out);
+  const v1::Detection& car = out.detections(0);
+  ASSERT_EQ(car.forecasts_size(), 2);
+  EXPECT_FLOAT_EQ(car.forecasts(0).probability(), 0.7f);
+  ASSERT_EQ(car.forecasts(0).points_size(), 2);
+  EXPECT_EQ(car.forecasts(0).points(0).timestamp_us(), 2'500'000);
+  EXPECT_DOUBLE_EQ(car.forecasts(0).points(0).ego_position().x(), 3.0);
+  EXPECT_DOUBLE_EQ(car.forecasts(0).points(0).global_position().y(), 202.5);
+  EXPECT_FALSE(car.forecasts(0).points(1).has_global_position());
+  EXPECT_DOUBLE_EQ(car.forecasts(1).points(1).ego_position().y(), 2.5);
+  EXPECT_EQ(out.detections(1).forecasts_size(), 0);
+  ASSERT_TRUE(out.has_plan());
+  EXPECT_EQ(out.plan().command(), v1::DRIVING_COMMAND_TURN_LEFT);
+  EXPECT_EQ(out.plan().points(0).timestamp_us(), 3'000'000);
+  ASSERT_EQ(out.all_plans_size(), 3);
+  EXPECT_EQ(out.all_plans(0).command(), v1::DRIVING_COMMAND_TURN_RIGHT);
+  EXPECT_EQ(out.all_plans(2).command(), v1::DRIVING_COMMAND_GO_STRAIGHT);
+  EXPECT_EQ(out.all_plans(2).points_size(), 2);
+  EXPECT_FALSE(v1::FrameResult().has_plan());
+}
+
 TEST(StatusConversionTest, KeepsCodeAndMessage) {
   const absl::Status statuses[] = {
       absl::InvalidArgumentError("cameras[0].data: not a JPEG"),

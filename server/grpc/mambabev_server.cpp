@@ -87,6 +87,8 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
   }
   FrameValidatorOptions validator_options = options_.validator;
   validator_options.max_detections = static_cast<int>(config.max_detections);
+  validator_options.has_motion_head = config.motion_head;
+  validator_options.has_planning_head = config.planning_head;
   if (static_cast<int64_t>(validator_options.camera_names.size()) != config.num_cameras) {
     return absl::InvalidArgumentError(absl::StrCat(
         "validator.camera_names must name the model's ", config.num_cameras, " cameras; has ",
@@ -112,8 +114,7 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
   core_.sessions = sessions_.get();
   core_.model_info = ModelInfoToProto(
       MakeModelInfo(config, validator_options.camera_names, weights_identity),
-      options_.batcher.max_batch_size, validator_options.has_motion_head,
-      validator_options.has_planning_head);
+      options_.batcher.max_batch_size);
   core_.model_info.set_state_bytes_per_session(session_options.state_bytes_per_session());
   service_.Attach(&core_);
   attached_ = true;

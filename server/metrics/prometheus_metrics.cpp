@@ -122,7 +122,7 @@ PrometheusMetrics::PrometheusMetrics()
         {{"code", absl::StatusCodeToString(static_cast<absl::StatusCode>(code))}});
   }
   for (RejectReason reason :
-       {RejectReason::kInvalidFrame, RejectReason::kUnknownSession, RejectReason::kStaleTimestamp,
+       {RejectReason::kInvalidFrame, RejectReason::kMissingHead, RejectReason::kUnknownSession, RejectReason::kStaleTimestamp,
         RejectReason::kQueueFull, RejectReason::kSessionQueueFull, RejectReason::kSessionsFull,
         RejectReason::kRateLimited, RejectReason::kUnavailable}) {
     rejected_.Add({{"reason", ToString(reason)}});

@@ -41,7 +41,7 @@ int main(int argc, char** argv) {
   const mambabev::ModelConfig config = mambabev::fuzz::FuzzModelConfig();
   const std::vector<std::string> names = mambabev::fuzz::FuzzValidatorOptions(config).camera_names;
   const mambabev::v1::ModelInfo model = mambabev::server::ModelInfoToProto(
-      mambabev::server::MakeModelInfo(config, names, "fuzz"), 1, false, false);
+      mambabev::server::MakeModelInfo(config, names, "fuzz"), 1);
   int written = 0;
   for (const char* encoding : {"raw", ".jpg", ".png"}) {
     for (int i = 0; i < 2; ++i) {

@@ -1,0 +1,40 @@
+# train/: mambabev-train, the MambaBEV trainer (docs/training.md). Reuses the server's frame
+# validation and preprocessing (mambabev_server_core), the scene reader (mambabev_scene), the
+# exact assignment solver (mambabev_eval) and the portable Rng (mambabev_synth).
+find_package(absl REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+
+add_library(mambabev_train STATIC
+  checkpoint.cpp
+  detection_loss.cpp
+  detection_targets.cpp
+  hungarian_matcher.cpp
+  lr_schedule.cpp
+  scene_dataset.cpp
+  train_cli.cpp
+  trainer.cpp
+  training_log.cpp
+  training_scene.cpp
+  training_optimizer.cpp
+)
+target_include_directories(mambabev_train PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mambabev_train
+  PUBLIC mambabev_model mambabev_server_core mambabev_scene mambabev_eval mambabev_synth
+         absl::status absl::statusor absl::strings absl::str_format
+  PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
+target_include_directories(mambabev_train PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_compile_options(mambabev_train PRIVATE ${MAMBABEV_WARNINGS})
+target_precompile_headers(mambabev_train PRIVATE <torch/torch.h>)
+
+add_executable(mambabev-train train_main.cpp)
+target_link_libraries(mambabev-train PRIVATE mambabev_train)
+target_compile_options(mambabev-train PRIVATE ${MAMBABEV_WARNINGS})
+
+mambabev_add_unit_tests(mambabev_train ${CMAKE_CURRENT_SOURCE_DIR})
+# The trainer's tests generate synthetic scenes with the mambabev-scene binary.
+if(TARGET mambabev_train_trainer_test)
+  add_dependencies(mambabev_train_trainer_test mambabev-scene)
+  target_compile_definitions(mambabev_train_trainer_test PRIVATE
+                             MAMBABEV_SCENE_BINARY="$<TARGET_FILE:mambabev-scene>")
+  set_tests_properties(mambabev_train_trainer_test PROPERTIES TIMEOUT 600)
+endif()

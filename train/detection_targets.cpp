@@ -1,0 +1,88 @@
+#include "train/detection_targets.h"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace mambabev {
+namespace {
+
+// Index of `name` in the model's class order, or -1.
+int64_t ModelClassIndex(const std::string& name) {
+  const auto& names = ClassNames();
+  const auto it = std::find(names.begin(), names.end(), name);
+  return it == names.end() ? -1 : static_cast<int64_t>(it - names.begin());
+}
+
+bool InsideBevRange(const TrainingBox& box, const ModelConfig& config) {
+  const auto& r = config.pc_range;
+  const double x = box.center_ego[0], y = box.center_ego[1];
+  return x > r[0] && y > r[1] && x < r[3] && y < r[4];
+}
+
+float FiniteOrZero(double v) { return std::isfinite(v) ? static_cast<float>(v) : 0.0f; }
+
+}  // namespace
+
+TargetCounts& TargetCounts::operator+=(const TargetCounts& other) {
+  kept += other.kept;
+  out_of_range += other.out_of_range;
+  without_points += other.without_points;
+  unknown_velocity += other.unknown_velocity;
+  return *this;
+}
+
+std::array<float, 10> BoxCode(const TrainingBox& box) {
+  return {static_cast<float>(box.center_ego[0]),
+          static_cast<float>(box.center_ego[1]),
+          static_cast<float>(std::log(box.size_wlh[0])),
+          static_cast<float>(std::log(box.size_wlh[1])),
+          static_cast<float>(box.center_ego[2]),
+          static_cast<float>(std::log(box.size_wlh[2])),
+          static_cast<float>(std::sin(box.yaw_ego)),
+          static_cast<float>(std::cos(box.yaw_ego)),
+          FiniteOrZero(box.velocity_ego[0]),
+          FiniteOrZero(box.velocity_ego[1])};
+}
+
+absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<TrainingBox>& boxes,
+                                                      const ModelConfig& config,
+                                                      TargetCounts* counts) {
+  TargetCounts local;
+  std::vector<int64_t> labels;
+  std::vector<float> codes;
+  for (size_t i = 0; i < boxes.size(); ++i) {
+    const TrainingBox& box = boxes[i];
+    const int64_t label = ModelClassIndex(box.class_name);
+    if (label < 0) {
+      return absl::InvalidArgumentError(absl::StrCat("boxes[", i, "].class_name: \"",
+                                                     box.class_name,
+                                                     "\" is not one of the model's classes"));
+    }
+    if (!InsideBevRange(box, config)) {
+      ++local.out_of_range;
+      continue;
+    }
+    if (box.num_points == 0) {
+      ++local.without_points;
+      continue;
+    }
+    if (!std::isfinite(box.velocity_ego[0]) || !std::isfinite(box.velocity_ego[1])) {
+      ++local.unknown_velocity;
+    }
+    ++local.kept;
+    labels.push_back(label);
+    const std::array<float, 10> code = BoxCode(box);
+    codes.insert(codes.end(), code.begin(), code.end());
+  }
+  if (counts != nullptr) *counts = local;
+  DetectionTargets targets;
+  const auto g = static_cast<int64_t>(labels.size());
+  targets.labels = torch::tensor(labels, torch::kInt64).reshape({g});
+  targets.codes = torch::tensor(codes, torch::kFloat32).reshape({g, 10});
+  return targets;
+}
+
+}  // namespace mambabev

@@ -1,0 +1,170 @@
+#include "train/scene_dataset.h"
+
+#include <algorithm>
+#include <fstream>
+#include <iterator>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "tools/scene/status_macros.h"
+
+namespace mambabev {
+namespace {
+
+absl::StatusOr<std::string> ReadFileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot read image file ", path));
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+// JPEG (FF D8 FF) or PNG (89 'P' 'N' 'G') from the file's first bytes, as the streaming client
+// labels scene images.
+absl::StatusOr<server::ImageEncoding> EncodingOf(const std::string& bytes, const std::string& path) {
+  if (bytes.size() >= 3 && static_cast<unsigned char>(bytes[0]) == 0xFF &&
+      static_cast<unsigned char>(bytes[1]) == 0xD8 && static_cast<unsigned char>(bytes[2]) == 0xFF)
+    return server::ImageEncoding::kJpeg;
+  if (bytes.size() >= 4 && bytes.compare(0, 4, "\x89PNG") == 0) return server::ImageEncoding::kPng;
+  return absl::InvalidArgumentError(absl::StrCat(path, ": neither a JPEG nor a PNG file"));
+}
+
+absl::StatusOr<server::FrameRequest> RequestOf(const TrainingFrame& frame) {
+  server::FrameRequest request;
+  request.session_id = "train";
+  request.timestamp_us = frame.timestamp_us;
+  request.ego_pose = frame.ego_pose;
+  request.can = frame.can;
+  for (const TrainingCamera& c : frame.cameras) {
+    server::CameraInput camera;
+    camera.name = c.name;
+    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(camera.data, ReadFileBytes(c.image_file));
+    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(camera.encoding, EncodingOf(camera.data, c.image_file));
+    camera.width = c.width;
+    camera.height = c.height;
+    camera.intrinsics = c.intrinsics;
+    camera.cam_to_ego = c.camera_to_ego;
+    request.cameras.push_back(std::move(camera));
+  }
+  return request;
+}
+
+std::string FrameName(const std::string& dir, size_t frame) {
+  return absl::StrCat(dir, " frame ", frame);
+}
+
+}  // namespace
+
+std::string DatasetCounts::ToString() const {
+  return absl::StrCat(scenes, " scenes, ", frames, " frames, ", samples, " samples, ", boxes.kept,
+                      " boxes; skipped: ", frames_without_ground_truth,
+                      " frames without ground truth, ", frames_without_boxes,
+                      " frames without boxes in range, ", scenes_without_samples,
+                      " scenes without samples, ", boxes.out_of_range, " boxes out of range, ",
+                      boxes.without_points, " boxes without points; ", boxes.unknown_velocity,
+                      " boxes with unknown velocity (set to 0)");
+}
+
+absl::StatusOr<std::unique_ptr<SceneDataset>> SceneDataset::Open(
+    const std::vector<std::string>& paths, const ModelConfig& config) {
+  server::FrameValidatorOptions validator_options;
+  const auto& names = server::NuScenesCameraNames();
+  if (config.num_cameras > static_cast<int64_t>(names.size()))
+    return absl::InvalidArgumentError(absl::StrCat("num_cameras: at most ", names.size(),
+                                                   " (the nuScenes cameras); was ", config.num_cameras));
+  validator_options.camera_names.assign(names.begin(), names.begin() + config.num_cameras);
+  validator_options.max_detections = static_cast<int>(config.max_detections);
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(server::FrameValidator validator,
+                                  server::FrameValidator::Create(validator_options));
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+      server::Preprocessor preprocessor,
+      server::Preprocessor::Create(server::PreprocessorOptions::FromModelConfig(config)));
+  std::unique_ptr<SceneDataset> dataset(
+      new SceneDataset(config, std::move(validator), std::move(preprocessor)));
+
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::vector<TrainingScene> scenes, ReadTrainingScenes(paths));
+  for (TrainingScene& scene : scenes) {
+    MAMBABEV_TOOLS_RETURN_IF_ERROR(dataset->AddScene(std::move(scene)));
+  }
+  if (dataset->samples_.empty()) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("no training samples in the scenes: ", dataset->counts_.ToString()));
+  }
+  return dataset;
+}
+
+absl::Status SceneDataset::AddScene(TrainingScene scene) {
+  const size_t index = scenes_.size();
+  const int64_t samples_before = counts_.samples;
+  ++counts_.scenes;
+  for (size_t f = 0; f < scene.frames.size(); ++f) {
+    ++counts_.frames;
+    const TrainingFrame& frame = scene.frames[f];
+    if (!frame.boxes.has_value()) {
+      ++counts_.frames_without_ground_truth;
+      continue;
+    }
+    TargetCounts box_counts;
+    absl::StatusOr<DetectionTargets> targets =
+        MakeDetectionTargets(*frame.boxes, config_, &box_counts);
+    if (!targets.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(FrameName(scene.dir, f), ": ground_truth.",
+                                                     targets.status().message()));
+    }
+    counts_.boxes += box_counts;
+    if (targets->size() == 0) {
+      ++counts_.frames_without_boxes;
+      continue;
+    }
+    samples_.push_back(SampleRef{index, f});
+    targets_.push_back(*std::move(targets));
+    ++counts_.samples;
+  }
+  if (counts_.samples == samples_before) ++counts_.scenes_without_samples;
+  scenes_.push_back(std::move(scene));
+  return absl::OkStatus();
+}
+
+std::vector<size_t> SceneDataset::QueueFrames(const SampleRef& sample, int64_t queue_length,
+                                              Rng& rng) const {
+  // Candidates: the queue_length frames before the sample; one of them is left out.
+  std::vector<int64_t> candidates;
+  const auto current = static_cast<int64_t>(sample.frame);
+  for (int64_t i = current - queue_length; i < current; ++i) candidates.push_back(i);
+  std::vector<size_t> queue;
+  if (!candidates.empty()) {
+    const int64_t dropped = rng.UniformInt(0, static_cast<int64_t>(candidates.size()) - 1);
+    for (int64_t k = 0; k < static_cast<int64_t>(candidates.size()); ++k) {
+      if (k != dropped && candidates[static_cast<size_t>(k)] >= 0)
+        queue.push_back(static_cast<size_t>(candidates[static_cast<size_t>(k)]));
+    }
+  }
+  queue.push_back(sample.frame);
+  return queue;
+}
+
+absl::StatusOr<FrameInput> SceneDataset::LoadFrame(size_t scene, size_t frame,
+                                                   std::optional<size_t> previous) const {
+  const TrainingFrame& f = scenes_[scene].frames[frame];
+  const auto fail = [&](const absl::Status& status) {
+    return absl::Status(status.code(), absl::StrCat(Describe(scene, frame), ": ", status.message()));
+  };
+  absl::StatusOr<server::FrameRequest> request = RequestOf(f);
+  if (!request.ok()) return fail(request.status());
+  if (absl::Status s = validator_.Validate(*request); !s.ok()) return fail(s);
+  absl::StatusOr<server::PreprocessedFrame> pre = preprocessor_.Run(*request);
+  if (!pre.ok()) return fail(pre.status());
+
+  FrameInput input;
+  input.images = pre->images;
+  input.ego2img = pre->ego2img;
+  const Pose* previous_pose =
+      previous.has_value() ? &scenes_[scene].frames[*previous].ego_pose : nullptr;
+  if (previous_pose != nullptr) input.cur_to_prev = CurrentToPrevious(*previous_pose, f.ego_pose);
+  input.can_bus = CanBusVector(f.ego_pose, previous_pose, f.can);
+  return input;
+}
+
+std::string SceneDataset::Describe(size_t scene, size_t frame) const {
+  return FrameName(scenes_[scene].dir, frame);
+}
+
+}  // namespace mambabev

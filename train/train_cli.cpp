@@ -1,0 +1,229 @@
+#include "train/train_cli.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <filesystem>
+#include <cstdint>
+#include <map>
+#include <set>
+
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "model/core/config_json.h"
+#include "train/trainer.h"
+#include "train/training_log.h"
+
+namespace mambabev {
+namespace {
+
+constexpr char kUsage[] =
+    "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base|CONFIG.json]\n"
+    "         [--steps=1000] [--batch=1] [--lr=2e-4] [--seed=0] [--queue_length=3]\n"
+    "         [--warmup_iters=500] [--threads=0] [--checkpoint_every=500] [--log_every=10]\n"
+    "         [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
+    "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
+    "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/.\n"
+    "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input error.\n";
+
+using Flags = std::map<std::string, std::string>;
+
+const std::set<std::string>& AllowedFlags() {
+  static const auto* const kFlags = new std::set<std::string>{
+      "scenes", "out", "preset", "steps", "batch", "lr", "seed", "queue_length", "warmup_iters",
+      "threads", "checkpoint_every", "log_every", "max_skipped_steps", "resume"};
+  return *kFlags;
+}
+
+absl::StatusOr<Flags> ParseFlags(const std::vector<std::string>& args) {
+  Flags flags;
+  for (const std::string& a : args) {
+    const size_t eq = a.find('=');
+    if (a.rfind("--", 0) != 0 || eq == std::string::npos)
+      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
+    const std::string key = a.substr(2, eq - 2);
+    if (AllowedFlags().count(key) == 0)
+      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key));
+    flags[key] = a.substr(eq + 1);
+  }
+  for (const char* required : {"scenes", "out"}) {
+    if (flags[required].empty())
+      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
+  }
+  return flags;
+}
+
+template <typename T>
+absl::Status ParseNumber(const Flags& flags, const std::string& key, T* value) {
+  const auto it = flags.find(key);
+  if (it == flags.end()) return absl::OkStatus();
+  bool ok = false;
+  if constexpr (std::is_floating_point_v<T>) {
+    ok = absl::SimpleAtod(it->second, value);
+  } else {
+    ok = absl::SimpleAtoi(it->second, value);
+  }
+  if (!ok)
+    return absl::InvalidArgumentError(absl::StrCat("--", key, ": \"", it->second, "\" is not a number"));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<ModelConfig> ModelFromFlag(const std::string& preset) {
+  try {
+    return absl::EndsWith(preset, ".json") ? ConfigFromFile(preset) : Preset(preset);
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("--preset: ", e.what()));
+  }
+}
+
+struct RunFlags {
+  TrainerOptions trainer;
+  std::string out_dir;
+  std::string resume;
+  int threads = 0;
+  int64_t checkpoint_every = 500;
+  int64_t log_every = 10;
+};
+
+absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
+  RunFlags run;
+  TrainerOptions& t = run.trainer;
+  t.scene_paths = absl::StrSplit(flags.at("scenes"), ',', absl::SkipEmpty());
+  run.out_dir = flags.at("out");
+  if (flags.count("resume")) run.resume = flags.at("resume");
+  absl::StatusOr<ModelConfig> model =
+      ModelFromFlag(flags.count("preset") ? flags.at("preset") : "small");
+  if (!model.ok()) return model.status();
+  t.model = *model;
+  for (absl::Status s :
+       {ParseNumber(flags, "steps", &t.steps), ParseNumber(flags, "batch", &t.batch),
+        ParseNumber(flags, "lr", &t.optimizer.lr), ParseNumber(flags, "seed", &t.seed),
+        ParseNumber(flags, "queue_length", &t.queue_length),
+        ParseNumber(flags, "warmup_iters", &t.schedule.warmup_iters),
+        ParseNumber(flags, "max_skipped_steps", &t.max_skipped_steps),
+        ParseNumber(flags, "threads", &run.threads),
+        ParseNumber(flags, "checkpoint_every", &run.checkpoint_every),
+        ParseNumber(flags, "log_every", &run.log_every)}) {
+    if (!s.ok()) return s;
+  }
+  if (run.threads < 0)
+    return absl::InvalidArgumentError(absl::StrCat("--threads must be >= 0; was ", run.threads));
+  if (run.checkpoint_every < 0 || run.log_every <= 0)
+    return absl::InvalidArgumentError("--checkpoint_every must be >= 0 and --log_every positive");
+  if (std::string p = t.Problem(); !p.empty()) return absl::InvalidArgumentError(p);
+  return run;
+}
+
+std::string CheckpointDir(const std::string& out_dir, int64_t iteration) {
+  return absl::StrFormat("%s/checkpoints/step-%08d", out_dir, iteration);
+}
+
+// Runs the steps; returns the exit code.
+int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, std::ostream& out,
+          std::ostream& err, bool terminal) {
+  using Clock = std::chrono::steady_clock;
+  const int64_t total = trainer.options().steps;
+  const int64_t first = trainer.iteration();
+  const auto start = Clock::now();
+  while (!trainer.done()) {
+    const auto step_start = Clock::now();
+    absl::StatusOr<StepReport> report = trainer.Step();
+    if (!report.ok()) {
+      err << (terminal ? "\n" : "") << "mambabev-train: " << report.status().message() << "\n";
+      return kTrainExitFailure;
+    }
+    const double step_s = std::chrono::duration<double>(Clock::now() - step_start).count();
+    const double elapsed_s = std::chrono::duration<double>(Clock::now() - start).count();
+    const double steps_per_s = static_cast<double>(trainer.iteration() - first) / elapsed_s;
+    if (absl::Status s = csv.Append(*report, step_s); !s.ok()) {
+      err << "mambabev-train: " << s.message() << "\n";
+      return kTrainExitFailure;
+    }
+    if (report->skipped) {
+      err << (terminal ? "\n" : "") << "mambabev-train: step " << report->iteration
+          << " skipped (non-finite loss " << report->loss << " or gradient norm "
+          << report->grad_norm << ") on " << report->samples << "; " << trainer.skipped_steps()
+          << " skipped so far\n";
+    }
+    const std::string line = ProgressLine(*report, total, steps_per_s);
+    if (terminal) {
+      out << "\r" << line << "\033[K" << std::flush;
+    } else if (trainer.iteration() % run.log_every == 0 || trainer.done()) {
+      out << line << "\n" << std::flush;
+    }
+    const bool checkpoint = trainer.done() || (run.checkpoint_every > 0 &&
+                                               trainer.iteration() % run.checkpoint_every == 0);
+    if (checkpoint) {
+      if (absl::Status s = trainer.SaveCheckpoint(CheckpointDir(run.out_dir, trainer.iteration()));
+          !s.ok()) {
+        err << "mambabev-train: " << s.message() << "\n";
+        return kTrainExitFailure;
+      }
+    }
+  }
+  if (terminal) out << "\n";
+  return kTrainExitOk;
+}
+
+}  // namespace
+
+int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err,
+                bool terminal) {
+  if (!args.empty() && (args[0] == "--help" || args[0] == "-h" || args[0] == "help")) {
+    out << kUsage;
+    return kTrainExitOk;
+  }
+  absl::StatusOr<RunFlags> run = [&]() -> absl::StatusOr<RunFlags> {
+    absl::StatusOr<Flags> flags = ParseFlags(args);
+    if (!flags.ok()) return flags.status();
+    return RunFlagsFrom(*flags);
+  }();
+  if (!run.ok()) {
+    err << "mambabev-train: " << run.status().message() << "\n" << kUsage;
+    return kTrainExitBadInput;
+  }
+  if (run->threads > 0) torch::set_num_threads(run->threads);
+
+  absl::StatusOr<std::unique_ptr<Trainer>> trainer = Trainer::Create(run->trainer);
+  if (!trainer.ok()) {
+    err << "mambabev-train: " << trainer.status().message() << "\n";
+    return kTrainExitBadInput;
+  }
+  if (!run->resume.empty()) {
+    if (absl::Status s = (*trainer)->Resume(run->resume); !s.ok()) {
+      err << "mambabev-train: --resume: " << s.message() << "\n";
+      return kTrainExitBadInput;
+    }
+  }
+  const SceneDataset& data = (*trainer)->dataset();
+  out << "mambabev-train: " << data.counts().ToString() << "\n";
+  out << "mambabev-train: preset " << run->trainer.model.name << ", steps "
+      << (*trainer)->iteration() << " -> " << run->trainer.steps << ", batch "
+      << run->trainer.batch << ", queue " << run->trainer.queue_length << ", "
+      << torch::get_num_threads() << " threads\n";
+
+  std::error_code ec;
+  std::filesystem::create_directories(run->out_dir, ec);
+  if (ec) {
+    err << "mambabev-train: cannot create " << run->out_dir << ": " << ec.message() << "\n";
+    return kTrainExitFailure;
+  }
+  absl::StatusOr<LossCsv> csv = LossCsv::Open(run->out_dir + "/losses.csv", (*trainer)->iteration());
+  if (!csv.ok()) {
+    err << "mambabev-train: " << csv.status().message() << "\n";
+    return kTrainExitFailure;
+  }
+  const int code = Train(**trainer, *run, *csv, out, err, terminal);
+  if (!csv->points().empty()) {
+    if (absl::Status s = WriteLossCurvePng(csv->points(), run->out_dir + "/loss_curve.png"); !s.ok()) {
+      err << "mambabev-train: " << s.message() << "\n";
+      return code == kTrainExitOk ? kTrainExitFailure : code;
+    }
+  }
+  return code;
+}
+
+}  // namespace mambabev

@@ -1,0 +1,25 @@
+// The mambabev-train command line (docs/training.md):
+//   mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base|CONFIG.json]
+//                  [--steps=1000] [--batch=1] [--lr=2e-4] [--seed=0] [--queue_length=3]
+//                  [--warmup_iters=500] [--threads=0] [--checkpoint_every=500]
+//                  [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]
+// Writes OUT/losses.csv, OUT/loss_curve.png and OUT/checkpoints/step-NNNNNNNN/ (checkpoint.h;
+// the last one when training ends). Progress goes to `out`: one line rewritten in place on a
+// terminal, else a line every --log_every steps; errors and warnings go to `err`.
+#pragma once
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+namespace mambabev {
+
+inline constexpr int kTrainExitOk = 0;
+inline constexpr int kTrainExitFailure = 1;   // training stopped: bad data, skipped steps, I/O
+inline constexpr int kTrainExitBadInput = 2;  // usage error, invalid flags or scenes
+
+// `args` excludes the program name. `terminal`: `out` is a terminal (progress in place).
+int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err,
+                bool terminal);
+
+}  // namespace mambabev

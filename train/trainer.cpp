@@ -1,0 +1,216 @@
+#include "train/trainer.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "tools/scene/status_macros.h"
+#include "tools/synth/rng.h"
+
+namespace mambabev {
+namespace {
+
+// Independent random streams of a run, each indexed by epoch or step.
+constexpr uint64_t kOrderStream = 1;  // sample order, per epoch
+constexpr uint64_t kQueueStream = 2;  // temporal queue choice, per step
+constexpr uint64_t kTorchStream = 3;  // torch's generator (dropout), per step
+
+uint64_t StreamSeed(uint64_t seed, uint64_t stream, int64_t index) {
+  return DeriveSeed(DeriveSeed(seed, stream), static_cast<uint64_t>(index));
+}
+
+torch::Tensor Mat4Tensor(const Mat4& m) {
+  torch::Tensor t = torch::empty({4, 4});
+  auto a = t.accessor<float, 2>();
+  for (size_t i = 0; i < 4; ++i)
+    for (size_t j = 0; j < 4; ++j)
+      a[static_cast<int64_t>(i)][static_cast<int64_t>(j)] = static_cast<float>(m[i][j]);
+  return t;
+}
+
+// Frames with their previous BEV maps (undefined: none) as one batch.
+BatchInput Stack(const std::vector<FrameInput>& frames, const std::vector<torch::Tensor>& prev_bev,
+                 const ModelConfig& config) {
+  std::vector<torch::Tensor> images, ego2img, can, motion, prev;
+  std::vector<uint8_t> has_prev;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    images.push_back(frames[i].images);
+    ego2img.push_back(frames[i].ego2img);
+    can.push_back(torch::tensor(std::vector<float>(frames[i].can_bus.begin(), frames[i].can_bus.end())));
+    motion.push_back(Mat4Tensor(frames[i].cur_to_prev));
+    has_prev.push_back(prev_bev[i].defined() ? 1 : 0);
+    prev.push_back(prev_bev[i].defined() ? prev_bev[i]
+                                         : torch::zeros({config.bev_h * config.bev_w, config.embed_dims}));
+  }
+  BatchInput in;
+  in.images = torch::stack(images);
+  in.ego2img = torch::stack(ego2img);
+  in.can_bus = torch::stack(can);
+  in.cur_to_prev = torch::stack(motion);
+  in.prev_bev = torch::stack(prev);
+  in.has_prev = torch::tensor(has_prev).to(torch::kBool);
+  return in;
+}
+
+std::string Positive(const char* field, int64_t value) {
+  return value > 0 ? "" : absl::StrCat(field, " must be positive; was ", value);
+}
+
+}  // namespace
+
+std::string TrainerOptions::Problem() const {
+  if (scene_paths.empty()) return "scene_paths must not be empty";
+  for (const std::string& p : {Positive("steps", steps), Positive("batch", batch),
+                               Positive("queue_length", queue_length)})
+    if (!p.empty()) return p;
+  if (max_skipped_steps < 0)
+    return absl::StrCat("max_skipped_steps must be >= 0; was ", max_skipped_steps);
+  if (std::string p = optimizer.Problem(); !p.empty()) return p;
+  LrScheduleOptions s = schedule;
+  s.base_lr = optimizer.lr;
+  s.total_iters = steps;
+  if (std::string p = s.Problem(); !p.empty()) return p;
+  try {
+    model.Validate();
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+absl::StatusOr<std::unique_ptr<Trainer>> Trainer::Create(const TrainerOptions& options) {
+  if (std::string p = options.Problem(); !p.empty()) return absl::InvalidArgumentError(p);
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::unique_ptr<SceneDataset> dataset,
+                                  SceneDataset::Open(options.scene_paths, options.model));
+  return std::unique_ptr<Trainer>(new Trainer(options, std::move(dataset)));
+}
+
+Trainer::Trainer(const TrainerOptions& options, std::unique_ptr<SceneDataset> dataset)
+    : options_(options), dataset_(std::move(dataset)) {
+  options_.schedule.base_lr = options_.optimizer.lr;
+  options_.schedule.total_iters = options_.steps;
+  torch::manual_seed(options_.seed);
+  model_ = MambaBEV(options_.model);
+  optimizer_ = std::make_unique<TrainingOptimizer>(*model_, options_.optimizer);
+  state_.seed = options_.seed;
+  state_.batch = options_.batch;
+  state_.queue_length = options_.queue_length;
+}
+
+std::vector<size_t> Trainer::BatchSamples(int64_t iteration) {
+  const auto n = static_cast<int64_t>(dataset_->samples().size());
+  std::vector<size_t> batch;
+  for (int64_t b = 0; b < options_.batch; ++b) {
+    const int64_t position = iteration * options_.batch + b;
+    const int64_t epoch = position / n;
+    if (epoch != order_epoch_) {
+      // Fisher-Yates with the project's portable Rng.
+      Rng rng(StreamSeed(options_.seed, kOrderStream, epoch));
+      order_.resize(static_cast<size_t>(n));
+      for (int64_t i = 0; i < n; ++i) order_[static_cast<size_t>(i)] = static_cast<size_t>(i);
+      for (int64_t i = n - 1; i > 0; --i)
+        std::swap(order_[static_cast<size_t>(i)], order_[static_cast<size_t>(rng.UniformInt(0, i))]);
+      order_epoch_ = epoch;
+    }
+    batch.push_back(order_[static_cast<size_t>(position % n)]);
+  }
+  return batch;
+}
+
+absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
+                                                  const std::vector<size_t>& queue) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor bev;  // undefined: no previous map
+  std::optional<size_t> previous;
+  for (size_t k = 0; k + 1 < queue.size(); ++k) {
+    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input,
+                                    dataset_->LoadFrame(sample.scene, queue[k], previous));
+    bev = model_->forward(Stack({input}, {bev}, options_.model)).bev[0];
+    previous = queue[k];
+  }
+  return bev;
+}
+
+absl::StatusOr<StepReport> Trainer::Step() {
+  StepReport report;
+  report.iteration = state_.iteration;
+  torch::manual_seed(StreamSeed(options_.seed, kTorchStream, state_.iteration));
+  Rng queue_rng(StreamSeed(options_.seed, kQueueStream, state_.iteration));
+
+  std::vector<FrameInput> current;
+  std::vector<torch::Tensor> prev_bev;
+  std::vector<DetectionTargets> targets;
+  model_->eval();
+  for (size_t index : BatchSamples(state_.iteration)) {
+    const SampleRef& sample = dataset_->samples()[index];
+    const std::vector<size_t> queue =
+        dataset_->QueueFrames(sample, options_.queue_length, queue_rng);
+    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(torch::Tensor bev, HistoryBev(sample, queue));
+    const std::optional<size_t> previous =
+        queue.size() > 1 ? std::optional<size_t>(queue[queue.size() - 2]) : std::nullopt;
+    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(FrameInput input,
+                                    dataset_->LoadFrame(sample.scene, sample.frame, previous));
+    current.push_back(std::move(input));
+    prev_bev.push_back(bev);
+    targets.push_back(dataset_->targets(index));
+    report.num_gt += dataset_->targets(index).size();
+    report.history_frames += static_cast<int64_t>(queue.size()) - 1;
+    absl::StrAppend(&report.samples, report.samples.empty() ? "" : "; ",
+                    dataset_->Describe(sample.scene, sample.frame));
+  }
+
+  model_->train();
+  const BatchOutput out = model_->forward(Stack(current, prev_bev, options_.model));
+  const DetectionLoss loss =
+      ComputeDetectionLoss(out.cls_logits, out.box_codes, targets, options_.loss);
+  report.lr = LearningRateAt(options_.schedule, state_.iteration);
+  report.loss = loss.total.item<double>();
+  for (const LayerLoss& layer : loss.layers) {
+    report.layer_cls.push_back(layer.cls.item<double>());
+    report.layer_box.push_back(layer.box.item<double>());
+  }
+  report.loss_cls = report.layer_cls.back();
+  report.loss_box = report.layer_box.back();
+
+  optimizer_->ZeroGrad();
+  if (std::isfinite(report.loss)) {
+    loss.total.backward();
+    report.grad_norm = optimizer_->ClipGradients();
+  }
+  report.skipped = !std::isfinite(report.loss) || !std::isfinite(report.grad_norm);
+  if (report.skipped) {
+    optimizer_->ZeroGrad();
+    ++state_.skipped_steps;
+  } else {
+    optimizer_->SetLearningRate(report.lr);
+    optimizer_->Step();
+  }
+  ++state_.iteration;
+  if (state_.skipped_steps > options_.max_skipped_steps) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        state_.skipped_steps, " steps skipped for a non-finite loss or gradient (more than ",
+        options_.max_skipped_steps, "); the last at step ", report.iteration, " on ",
+        report.samples, ": loss ", report.loss, ", grad norm ", report.grad_norm));
+  }
+  return report;
+}
+
+absl::Status Trainer::SaveCheckpoint(const std::string& dir) const {
+  return mambabev::SaveCheckpoint(dir, *model_, options_.model, *optimizer_, state_);
+}
+
+absl::Status Trainer::Resume(const std::string& dir) {
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const TrainerState loaded,
+                                  LoadCheckpoint(dir, *model_, *optimizer_));
+  const auto mismatch = [&](const char* flag, auto theirs, auto ours) {
+    return absl::FailedPreconditionError(absl::StrCat(dir, " was trained with --", flag, "=",
+                                                      theirs, "; this run has --", flag, "=", ours));
+  };
+  if (loaded.seed != state_.seed) return mismatch("seed", loaded.seed, state_.seed);
+  if (loaded.batch != state_.batch) return mismatch("batch", loaded.batch, state_.batch);
+  if (loaded.queue_length != state_.queue_length)
+    return mismatch("queue_length", loaded.queue_length, state_.queue_length);
+  state_ = loaded;
+  return absl::OkStatus();
+}
+
+}  // namespace mambabev

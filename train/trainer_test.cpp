@@ -1,0 +1,198 @@
+#include "train/trainer.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <regex>
+
+namespace mambabev {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Synthetic scenes at the small preset's camera size, made once for the whole suite.
+class TrainerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = fs::path(::testing::TempDir()) / ("mambabev_trainer_test_" + std::to_string(getpid()));
+    fs::remove_all(root_);
+    Synth("four", 4, 1);
+    Synth("one", 1, 2);
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+
+  static void Synth(const std::string& name, int frames, int seed) {
+    const std::string cmd = std::string(MAMBABEV_SCENE_BINARY) + " synth --out=" +
+                            (root_ / name).string() + " --frames=" + std::to_string(frames) +
+                            " --seed=" + std::to_string(seed) +
+                            " --width=224 --height=126 --objects=20 > /dev/null";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  }
+
+  // The small preset at a quarter of its image size, so that a step takes well under a second.
+  static TrainerOptions Options(const std::string& scene) {
+    TrainerOptions o;
+    o.scene_paths = {(root_ / scene).string()};
+    o.model = Preset("small");
+    o.model.image_height = 64;
+    o.model.image_width = 128;
+    o.model.content_height = 63;
+    o.model.content_width = 112;
+    o.steps = 20;
+    o.schedule.warmup_iters = 0;
+    o.seed = 7;
+    return o;
+  }
+
+  static std::unique_ptr<Trainer> Make(const TrainerOptions& options) {
+    absl::StatusOr<std::unique_ptr<Trainer>> t = Trainer::Create(options);
+    EXPECT_TRUE(t.ok()) << t.status();
+    return t.ok() ? *std::move(t) : nullptr;
+  }
+
+  static std::vector<double> Losses(Trainer& trainer, int steps) {
+    std::vector<double> losses;
+    for (int i = 0; i < steps; ++i) {
+      absl::StatusOr<StepReport> r = trainer.Step();
+      EXPECT_TRUE(r.ok()) << r.status();
+      if (!r.ok()) break;
+      losses.push_back(r->loss);
+    }
+    return losses;
+  }
+
+  // A copy of scene `name` (manifest and images) under the name `copy`.
+  static std::string EditedCopy(const std::string& name, const std::string& copy) {
+    const fs::path dst = root_ / copy;
+    fs::remove_all(dst);
+    fs::copy(root_ / name, dst, fs::copy_options::recursive);
+    return dst.string();
+  }
+
+  static fs::path root_;
+};
+
+fs::path TrainerTest::root_;
+
+TEST_F(TrainerTest, OverfitsOneFrame) {
+  TrainerOptions o = Options("one");
+  o.queue_length = 1;
+  o.optimizer.lr = 1e-3;
+  std::unique_ptr<Trainer> trainer = Make(o);
+  ASSERT_NE(trainer, nullptr);
+  const std::vector<double> losses = Losses(*trainer, 20);
+  ASSERT_EQ(losses.size(), 20u);
+  EXPECT_LT(losses.back(), 0.75 * losses.front()) << "first " << losses.front() << " last " << losses.back();
+}
+
+TEST_F(TrainerTest, SameSeedGivesIdenticalLossesAndAnotherSeedDoesNot) {
+  const TrainerOptions o = Options("four");
+  const std::vector<double> a = Losses(*Make(o), 3);
+  const std::vector<double> b = Losses(*Make(o), 3);
+  ASSERT_EQ(a.size(), 3u);
+  EXPECT_EQ(a, b);
+  TrainerOptions other = o;
+  other.seed = 8;
+  EXPECT_NE(Losses(*Make(other), 3), a);
+}
+
+TEST_F(TrainerTest, ResumedRunRepeatsTheUninterruptedRun) {
+  const TrainerOptions o = Options("four");  // queue 3: history frames, dropout, BatchNorm stats
+  const std::vector<double> whole = Losses(*Make(o), 4);
+  ASSERT_EQ(whole.size(), 4u);
+
+  const std::string dir = (root_ / "checkpoint").string();
+  {
+    std::unique_ptr<Trainer> first = Make(o);
+    const std::vector<double> head = Losses(*first, 2);
+    EXPECT_EQ(head, std::vector<double>(whole.begin(), whole.begin() + 2));
+    ASSERT_TRUE(first->SaveCheckpoint(dir).ok());
+  }
+  std::unique_ptr<Trainer> resumed = Make(o);
+  ASSERT_TRUE(resumed->Resume(dir).ok());
+  EXPECT_EQ(resumed->iteration(), 2);
+  const std::vector<double> tail = Losses(*resumed, 2);
+  ASSERT_EQ(tail.size(), 2u);
+  EXPECT_NEAR(tail[0], whole[2], 1e-6);
+  EXPECT_NEAR(tail[1], whole[3], 1e-6);
+  EXPECT_EQ(tail, std::vector<double>(whole.begin() + 2, whole.end()));  // bitwise on one machine
+
+  TrainerOptions other = o;
+  other.seed = 9;
+  const absl::Status mismatch = Make(other)->Resume(dir);
+  EXPECT_EQ(mismatch.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(mismatch.message().find("--seed=7"), std::string::npos) << mismatch;
+}
+
+TEST_F(TrainerTest, MissingImageStopsWithTheFileName) {
+  const std::string dir = EditedCopy("four", "missing_image");
+  const fs::path image = fs::path(dir) / "images/000002/CAM_BACK.jpg";
+  ASSERT_TRUE(fs::remove(image));
+  TrainerOptions o = Options("four");
+  o.scene_paths = {dir};
+  const auto t = Trainer::Create(o);
+  ASSERT_EQ(t.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(t.status().message().find("000002/CAM_BACK.jpg"), std::string::npos) << t.status();
+}
+
+TEST_F(TrainerTest, UndecodableImageStopsNamingTheFrame) {
+  const std::string dir = EditedCopy("one", "bad_image");
+  std::ofstream(fs::path(dir) / "images/000000/CAM_FRONT.jpg", std::ios::trunc) << "\xFF\xD8\xFFnot a jpeg";
+  TrainerOptions o = Options("one");
+  o.scene_paths = {dir};
+  std::unique_ptr<Trainer> trainer = Make(o);
+  ASSERT_NE(trainer, nullptr);
+  const absl::StatusOr<StepReport> r = trainer->Step();
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("bad_image frame 0"), std::string::npos) << r.status();
+  EXPECT_NE(r.status().message().find("cameras[0]"), std::string::npos) << r.status();
+}
+
+TEST_F(TrainerTest, FramesWithoutUsableBoxesAreCountedAndNoSamplesStops) {
+  const std::string dir = EditedCopy("one", "no_points");
+  // Every box without lidar and radar points: the frame has no box left to train on.
+  const fs::path manifest = fs::path(dir) / "scene.json";
+  std::ifstream in(manifest);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  in.close();
+  text = std::regex_replace(text, std::regex("\"num_(lidar|radar)_pts\": *[0-9]+"),
+                            "\"num_$1_pts\": 0");
+  std::ofstream(manifest, std::ios::trunc) << text;
+  TrainerOptions o = Options("one");
+  o.scene_paths = {dir};
+  const auto t = Trainer::Create(o);
+  ASSERT_EQ(t.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(t.status().message().find("no training samples"), std::string::npos) << t.status();
+  EXPECT_NE(t.status().message().find("1 frames without boxes in range"), std::string::npos)
+      << t.status();
+}
+
+TEST_F(TrainerTest, NonFiniteLossSkipsTheUpdateThenStops) {
+  TrainerOptions o = Options("one");
+  o.queue_length = 1;
+  o.max_skipped_steps = 1;
+  std::unique_ptr<Trainer> trainer = Make(o);
+  ASSERT_NE(trainer, nullptr);
+  {
+    torch::NoGradGuard no_grad;
+    trainer->model()->named_parameters()["pts_bbox_head.cls_branches.1.6.bias"].fill_(
+        std::numeric_limits<float>::quiet_NaN());
+  }
+  const absl::StatusOr<StepReport> first = trainer->Step();
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_TRUE(first->skipped);
+  EXPECT_FALSE(std::isfinite(first->loss));
+  EXPECT_EQ(trainer->skipped_steps(), 1);
+  const absl::StatusOr<StepReport> second = trainer->Step();
+  ASSERT_EQ(second.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(second.status().message().find("non-finite"), std::string::npos) << second.status();
+  EXPECT_NE(second.status().message().find("one frame 0"), std::string::npos) << second.status();
+}
+
+}  // namespace
+}  // namespace mambabev

@@ -6,7 +6,7 @@
 //   mambabev-client detect   --server=HOST:PORT --session=ID [--timestamp_us=T] [--start]
 //                            [--score_threshold=S] [--max_detections=K] [--global]
 //   mambabev-client stream   --server=HOST:PORT --scene=DIR --out=DIR [--session=ID] [--video]
-//                            [--score_threshold=S] [--max_detections=K]
+//                            [--score_threshold=S] [--max_detections=K] [--forecasts] [--plan]
 // `detect` sends a synthetic frame built from the server's model info (synthetic_frame.h).
 // `stream` sends a scene directory on one StreamScene call, prints a line per frame and writes
 // results, a nuScenes submission and pictures under --out (client/apps/stream_command.h).
@@ -37,6 +37,10 @@ ABSL_FLAG(bool, global, false, "detect: also return boxes in the global frame");
 ABSL_FLAG(std::string, scene, "", "stream: the scene directory to send");
 ABSL_FLAG(std::string, out, "", "stream: directory for results, submission and pictures");
 ABSL_FLAG(bool, video, false, "stream: also write bev.avi (MJPG) of the BEV plots");
+ABSL_FLAG(bool, forecasts, false,
+          "stream: ask for motion forecasts (needs a model with the motion head, e.g. small-e2e)");
+ABSL_FLAG(bool, plan, false,
+          "stream: ask for the planned ego trajectory (needs a model with the planning head)");
 ABSL_FLAG(int, attempts, 4, "attempts per call on UNAVAILABLE / RESOURCE_EXHAUSTED");
 
 namespace mambabev::client {
@@ -103,6 +107,8 @@ int Stream(MambaBevClient& client) {
   options.video = absl::GetFlag(FLAGS_video);
   options.score_threshold = absl::GetFlag(FLAGS_score_threshold);
   options.max_detections = absl::GetFlag(FLAGS_max_detections);
+  options.forecasts = absl::GetFlag(FLAGS_forecasts);
+  options.plan = absl::GetFlag(FLAGS_plan);
   return RunStreamCommand(&client, options, std::cout, std::cerr);
 }
 

@@ -41,7 +41,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs videoio)
 mambabev_add_e2e_test(mambabev_e2e_scene_clients_test scene_clients_test.cpp)
 add_dependencies(mambabev_e2e_scene_clients_test mambabev-server mambabev-client mambabev-loadgen)
 target_link_libraries(mambabev_e2e_scene_clients_test PRIVATE mambabev_synth mambabev_scene
-                      opencv_imgcodecs opencv_videoio)
+                      mambabev_eval opencv_imgcodecs opencv_videoio)
 target_include_directories(mambabev_e2e_scene_clients_test PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(mambabev_e2e_scene_clients_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"

@@ -1,5 +1,5 @@
 // mambabev-client stream and mambabev-loadgen as subprocesses against build/bin/mambabev-server
-// (small preset, random weights) on a synthetic scene made by the scene tools.
+// (small-e2e preset, random weights) on a synthetic scene made by the scene tools.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -20,6 +20,8 @@
 #include "absl/strings/str_split.h"
 #include "tests/server_process.h"
 #include "tests/test_server.h"
+#include "tools/eval/e2e_predictions.h"
+#include "tools/scene/json_cursor.h"
 #include "tools/scene/scene_io.h"
 #include "tools/synth/synth_cli.h"
 
@@ -61,7 +63,8 @@ class SceneClientsTest : public ::testing::Test {
                                    "--width=224", "--height=126", "--objects=10"},
                                   out, err);
     server_ = new testing::ServerProcess();
-    port_ = server_->Start({"--metrics_listen=", "--preset=small", "--threads=1",
+    // small-e2e: the small network with the motion and planning heads.
+    port_ = server_->Start({"--metrics_listen=", "--preset=small-e2e", "--threads=1",
                             "--preprocess_threads=1", "--max_session_fps=0"});
     if (port_ > 0) {
       std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port_);
@@ -168,6 +171,35 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
   } else {
     EXPECT_GT(fs::file_size(out / "bev.avi"), 3u * 1000);
   }
+}
+
+TEST_F(SceneClientsTest, StreamWithForecastsAndPlanWritesTheMotionAndPlanningPredictions) {
+  const Scene scene = ReadScene(SceneDir()).value();
+  const fs::path out = *dir_ / "stream-e2e-out";
+  const Output run = RunCommand(std::string(MAMBABEV_CLIENT_BINARY) + " stream " + Server() +
+                                " --scene=" + SceneDir() + " --out=" + out.string() +
+                                " --session=e2e-forecasts --max_detections=8 --forecasts --plan");
+  ASSERT_EQ(run.exit_code, 0) << run.stdout_text;
+  absl::StatusOr<Json> doc = ParseJsonFile((out / "e2e_predictions.json").string());
+  ASSERT_TRUE(doc.ok()) << doc.status();
+  absl::StatusOr<E2ePredictions> predictions =
+      ParseE2ePredictions(*doc, "e2e_predictions.json", {true, true});
+  ASSERT_TRUE(predictions.ok()) << predictions.status();
+  ASSERT_EQ(predictions->results.size(), 3u);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(predictions->results[i].first, scene.frames[i].sample_token);
+    const E2eSamplePrediction& p = predictions->results[i].second;
+    ASSERT_EQ(p.agents.size(), 8u);
+    EXPECT_EQ(p.agents[0].modes.size(), 6u);
+    EXPECT_TRUE(p.ego_plan.has_value());
+  }
+  std::ifstream jsonl(out / "results.jsonl");
+  std::string line;
+  ASSERT_TRUE(std::getline(jsonl, line));
+  const nlohmann::json first = nlohmann::json::parse(line);
+  EXPECT_EQ(first["plan"]["points"].size(), 6u);
+  EXPECT_EQ(first["detections"][0]["forecasts"].size(), 6u);
+  EXPECT_FALSE(cv::imread((out / "bev" / "000000.png").string()).empty());
 }
 
 // The --json line(s) of a loadgen run.

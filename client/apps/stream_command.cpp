@@ -14,6 +14,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "absl/strings/str_format.h"
+#include "client/scene/e2e_predictions_writer.h"
 #include "client/scene/scene_frames.h"
 #include "client/scene/submission.h"
 #include "client/scene_stream.h"
@@ -69,10 +70,30 @@ std::vector<cv::Mat> ReadImages(const Frame& frame, const std::string& scene_dir
   return images;
 }
 
+// OK when the served model has the heads `options` asks for.
+absl::Status CheckHeads(MambaBevClient* client, const StreamCommandOptions& options) {
+  if (!options.forecasts && !options.plan) return absl::OkStatus();
+  absl::StatusOr<v1::ModelInfo> model = client->GetModelInfo();
+  if (!model.ok()) return model.status();
+  if (options.forecasts && !model->has_motion_head()) {
+    return absl::FailedPreconditionError("--forecasts: the served model (" + model->preset() +
+                                         ") has no motion head");
+  }
+  if (options.plan && !model->has_planning_head()) {
+    return absl::FailedPreconditionError("--plan: the served model (" + model->preset() +
+                                         ") has no planning head");
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options,
                      std::ostream& out, std::ostream& err) {
+  if (const absl::Status heads = CheckHeads(client, options); !heads.ok()) {
+    err << "mambabev-client stream: " << heads << "\n";
+    return 2;
+  }
   absl::StatusOr<Scene> scene = ReadScene(options.scene_dir);
   if (!scene.ok()) {
     err << "mambabev-client stream: " << scene.status() << "\n";
@@ -117,6 +138,8 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
       frame->set_start_of_scene(i == 0);
       frame->mutable_options()->set_score_threshold(options.score_threshold);
       frame->mutable_options()->set_max_detections(options.max_detections);
+      frame->mutable_options()->set_want_forecasts(options.forecasts);
+      frame->mutable_options()->set_want_plan(options.plan);
       {
         std::lock_guard<std::mutex> lock(mu);
         sent_at.push_back(Clock::now());
@@ -127,6 +150,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   });
 
   SubmissionBuilder submission;
+  E2ePredictionsBuilder e2e;
   int received = 0, ok = 0;
   v1::FrameResult result;
   while (stream.Read(&result)) {
@@ -146,8 +170,10 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     if (result.status().code() == 0) {
       ++ok;
       submission.Add(frame.sample_token, frame.ego_pose, result);
+      e2e.Add(frame.sample_token, result);
     } else {
       submission.AddEmpty(frame.sample_token);
+      e2e.Add(frame.sample_token, v1::FrameResult());
     }
     const std::vector<v1::Detection> detections(result.detections().begin(),
                                                 result.detections().end());
@@ -160,7 +186,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     }
     const cv::Mat bev = RenderBev(
         boxes, truth, absl::StrFormat("%s  frame %d  %d detections", scene->name, i, boxes.size()),
-        options.bev);
+        options.bev, BevTrajectoriesFromResult(result));
     const std::string stem = absl::StrFormat("%06d", i);
     const bool written =
         cv::imwrite((out_dir / "bev" / (stem + ".png")).string(), bev) &&
@@ -176,7 +202,10 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   const absl::Status finish = stream.Finish();
   for (int i = received; i < n; ++i) submission.AddEmpty(scene->frames[i].sample_token);
   jsonl.close();
-  const bool submission_ok = submission.Write((out_dir / "submission.json").string());
+  bool submission_ok = submission.Write((out_dir / "submission.json").string());
+  if (options.forecasts || options.plan) {
+    submission_ok = e2e.Write((out_dir / "e2e_predictions.json").string()) && submission_ok;
+  }
   if (video.isOpened()) video.release();
 
   out << absl::StrFormat("%s: %d frames, %d results (%d OK), stream %s\n", session, n, received,

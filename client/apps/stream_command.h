@@ -6,10 +6,14 @@
 //   bev/NNNNNN.png     top-down plot per result (client/render/bev_plot.h), with ground truth
 //   cameras/NNNNNN.jpg six-camera mosaic with the projected boxes (client/render/camera_mosaic.h)
 //   bev.avi            with `video`: the BEV plots as MJPG at the scene's frame rate
+//   e2e_predictions.json  with `forecasts` or `plan`: forecasts and plans per sample for
+//                      mambabev-eval motion / planning (client/scene/e2e_predictions_writer.h);
+//                      the BEV plots then draw them too
 // NNNNNN is the frame's index in the scene.
 //
 // Exit status: 0 when every frame got an OK result; 1 when some frame failed or the stream ended
-// early; 2 for an unreadable scene or an output directory that cannot be written.
+// early; 2 for an unreadable scene, an output directory that cannot be written, or forecasts /
+// a plan asked of a model without that head (checked with GetModelInfo before streaming).
 #pragma once
 
 #include <ostream>
@@ -28,6 +32,8 @@ struct StreamCommandOptions {
   bool video = false;
   float score_threshold = 0.0f;
   int max_detections = 0;
+  bool forecasts = false;  // ask for forecasts per detection (FrameOptions.want_forecasts)
+  bool plan = false;       // ask for the plan of each frame's command (FrameOptions.want_plan)
   BevPlotOptions bev;
   MosaicOptions mosaic;
 };

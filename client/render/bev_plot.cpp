@@ -1,5 +1,6 @@
 #include "client/render/bev_plot.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 
@@ -14,6 +15,8 @@ const cv::Scalar kAxis(110, 110, 110);
 const cv::Scalar kEgo(255, 255, 255);
 const cv::Scalar kGroundTruth(80, 200, 80);
 const cv::Scalar kDetection(0, 150, 255);
+const cv::Scalar kForecast(255, 0, 255);
+const cv::Scalar kPlan(0, 230, 255);
 
 // nuScenes ego vehicle (Renault Zoe) footprint, m.
 constexpr double kEgoLength = 4.08;
@@ -71,8 +74,57 @@ cv::Point2d BevPixel(const BevPlotOptions& options, double x, double y) {
   return {centre - y * options.pixels_per_m, centre - x * options.pixels_per_m};
 }
 
+namespace {
+
+void DrawPath(cv::Mat& image, const BevPlotOptions& options, const std::vector<cv::Point2d>& path,
+              const cv::Scalar& colour, int thickness, bool dots) {
+  for (size_t i = 1; i < path.size(); ++i) {
+    cv::line(image, BevPixel(options, path[i - 1].x, path[i - 1].y),
+             BevPixel(options, path[i].x, path[i].y), colour, thickness, cv::LINE_AA);
+  }
+  if (!dots) return;
+  for (size_t i = 1; i < path.size(); ++i)
+    cv::circle(image, BevPixel(options, path[i].x, path[i].y), thickness + 1, colour, cv::FILLED, cv::LINE_AA);
+}
+
+}  // namespace
+
+BevTrajectories BevTrajectoriesFromResult(const v1::FrameResult& result, double min_probability) {
+  BevTrajectories out;
+  for (const v1::Detection& d : result.detections()) {
+    for (const v1::Forecast& f : d.forecasts()) {
+      if (f.probability() < min_probability) continue;
+      BevTrajectories::Mode mode;
+      mode.probability = f.probability();
+      mode.points.emplace_back(d.ego_box().center().x(), d.ego_box().center().y());
+      for (const v1::TrajectoryPoint& p : f.points())
+        mode.points.emplace_back(p.ego_position().x(), p.ego_position().y());
+      out.forecasts.push_back(std::move(mode));
+    }
+  }
+  if (result.has_plan()) {
+    out.plan.emplace_back(0.0, 0.0);
+    for (const v1::TrajectoryPoint& p : result.plan().points())
+      out.plan.emplace_back(p.ego_position().x(), p.ego_position().y());
+  }
+  return out;
+}
+
+namespace {
+
+void DrawTrajectories(cv::Mat& image, const BevPlotOptions& options, const BevTrajectories& t) {
+  for (const BevTrajectories::Mode& mode : t.forecasts) {
+    const double p = std::clamp(mode.probability, 0.0, 1.0);
+    DrawPath(image, options, mode.points, kForecast * (0.4 + 0.6 * p), p >= 0.5 ? 2 : 1, false);
+  }
+  DrawPath(image, options, t.plan, kPlan, 3, true);
+}
+
+}  // namespace
+
 cv::Mat RenderBev(const std::vector<BevBox>& detections, const std::vector<BevBox>& ground_truth,
-                  const std::string& title, const BevPlotOptions& options) {
+                  const std::string& title, const BevPlotOptions& options,
+                  const BevTrajectories& trajectories) {
   const int size = BevPlotSize(options);
   cv::Mat image(size, size, CV_8UC3, kBackground);
   const int lines = static_cast<int>(std::floor(options.half_range_m / options.grid_m));
@@ -93,6 +145,7 @@ cv::Mat RenderBev(const std::vector<BevBox>& detections, const std::vector<BevBo
   const std::array<cv::Point, 4> ego_corners = Corners(options, ego);
   cv::fillConvexPoly(image, ego_corners.data(), 4, kEgo, cv::LINE_AA);
   for (const BevBox& box : detections) DrawBox(image, options, box, kDetection, true);
+  DrawTrajectories(image, options, trajectories);
   cv::putText(image, title, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.55, kEgo, 1, cv::LINE_AA);
   return image;
 }

@@ -83,6 +83,48 @@ TEST(BevPlotTest, GroundTruthHasItsOwnColour) {
   EXPECT_NE(gt, det);
 }
 
+TEST(BevPlotTest, DrawsForecastsAndThePlanFromTheResult) {
+  v1::FrameResult result;
+  v1::Detection* car = result.add_detections();
+  *car = CarAt(20.0, -20.0, 1.0);
+  car->mutable_ego_box()->clear_velocity();
+  for (const double probability : {0.9, 0.01}) {  // the second mode is below the cut
+    v1::Forecast* f = car->add_forecasts();
+    f->set_probability(static_cast<float>(probability));
+    for (int t = 1; t <= 6; ++t) {
+      v1::TrajectoryPoint* p = f->add_points();
+      p->mutable_ego_position()->set_x(20.0 + 2.0 * t);
+      p->mutable_ego_position()->set_y(probability > 0.5 ? -20.0 : -20.0 - 2.0 * t);
+    }
+  }
+  for (int t = 1; t <= 6; ++t) {
+    v1::TrajectoryPoint* p = result.mutable_plan()->add_points();
+    p->mutable_ego_position()->set_x(3.0 * t);
+    p->mutable_ego_position()->set_y(1.0 * t);
+  }
+  const BevTrajectories t = BevTrajectoriesFromResult(result);
+  ASSERT_EQ(t.forecasts.size(), 1u);
+  ASSERT_EQ(t.forecasts[0].points.size(), 7u);  // the centre, then 6 steps
+  EXPECT_EQ(t.forecasts[0].points[0], cv::Point2d(20.0, -20.0));
+  EXPECT_EQ(t.forecasts[0].points[6], cv::Point2d(32.0, -20.0));
+  ASSERT_EQ(t.plan.size(), 7u);
+  EXPECT_EQ(t.plan[0], cv::Point2d(0.0, 0.0));
+
+  BevPlotOptions options;
+  const std::vector<BevBox> boxes = {BevBoxFromDetection(*car)};
+  const cv::Mat plain = RenderBev(boxes, {}, "", options);
+  const cv::Mat drawn = RenderBev(boxes, {}, "", options, t);
+  // The likely mode ahead of the car is magenta (blue and red over green), the plan's last dot
+  // yellow (green and red over blue); the unlikely mode's end is not drawn.
+  const cv::Vec3b mode = drawn.at<cv::Vec3b>(BevPixel(options, 30.0, -20.0));
+  EXPECT_GT(mode[0], mode[1] + 100);
+  EXPECT_GT(mode[2], mode[1] + 100);
+  const cv::Vec3b plan = drawn.at<cv::Vec3b>(BevPixel(options, 18.0, 6.0));
+  EXPECT_GT(plan[1], plan[0] + 100);
+  EXPECT_GT(plan[2], plan[0] + 100);
+  EXPECT_EQ(PatchDifference(drawn, plain, BevPixel(options, 32.0, -32.0)), 0);
+}
+
 // Six cameras with nuScenes names, all 1.7 m ahead of the ego origin looking forward (optical z =
 // ego x), 320 x 180 pixels, focal length 160.
 std::vector<CameraFrame> ForwardCameras() {

@@ -4,6 +4,7 @@
 find_package(nlohmann_json 3.9 REQUIRED)
 
 add_library(mambabev_client_scene STATIC
+  e2e_predictions_writer.cpp
   scene_frames.cpp
   submission.cpp
 )
@@ -12,7 +13,9 @@ target_link_libraries(mambabev_client_scene PUBLIC mambabev_client mambabev_scen
 target_compile_options(mambabev_client_scene PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_client_scene ${CMAKE_CURRENT_SOURCE_DIR})
-if(TARGET mambabev_client_scene_submission_test)
-  # The test reads its own file back through the evaluator's submission reader.
-  target_link_libraries(mambabev_client_scene_submission_test PRIVATE mambabev_eval)
-endif()
+# The tests read their own files back through the evaluator's readers.
+foreach(t submission_test e2e_predictions_writer_test)
+  if(TARGET mambabev_client_scene_${t})
+    target_link_libraries(mambabev_client_scene_${t} PRIVATE mambabev_eval)
+  endif()
+endforeach()

@@ -123,8 +123,8 @@ std::vector<std::string> PresetNames();
 // The nuScenes detection classes in the model's output order.
 const std::vector<std::string>& ClassNames();
 
-// The planning head's driving commands, in its output order (VAD's).
-enum class DrivingCommand { kTurnRight = 0, kTurnLeft = 1, kGoStraight = 2 };
+// The planning head's trajectories, one per driving command in VAD's order: turn right, turn left,
+// go straight (index 0, 1, 2; the server's DrivingCommand values).
 inline constexpr int64_t kDrivingCommands = 3;
 
 }  // namespace mambabev

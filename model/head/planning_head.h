@@ -17,7 +17,7 @@
 //   plan_branch.{0,2}         Linear(2C, C), ReLU, Linear(C, 3 * steps * 2) on [ego, ego state]
 //
 // Output: metres in the current ego frame, at future_step_s, 2 * future_step_s, ...; commands in
-// DrivingCommand order (turn right, turn left, go straight). Threading: one forward at a time.
+// kDrivingCommands order (turn right, turn left, go straight). Threading: one forward at a time.
 #pragma once
 
 #include <torch/torch.h>

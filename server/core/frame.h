@@ -28,7 +28,8 @@ struct CameraInput {
   Pose cam_to_ego;
 };
 
-using mambabev::DrivingCommand;  // the planning head's command order (model/core/config.h)
+// Values are the planning head's trajectory indices (kDrivingCommands, model/core/config.h).
+enum class DrivingCommand { kTurnRight = 0, kTurnLeft = 1, kGoStraight = 2 };
 
 struct FrameOptions {
   float score_threshold = 0.0f;  // drop detections below this score, in [0, 1]

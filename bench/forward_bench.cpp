@@ -1,6 +1,11 @@
 // Whole-model forward latency per preset and batch size (eval mode, no grad, BN folded),
-// on the nuScenes-like rig so spatial cross-attention samples realistic pillar hits.
+// on the nuScenes-like rig so spatial cross-attention samples realistic pillar hits. For every
+// "<p>-e2e" preset measured next to "<p>", one more record gives the cost of the motion and
+// planning heads as the ratio of the two medians (same run, same batch).
 #include <torch/torch.h>
+
+#include <map>
+#include <utility>
 
 #include "bench/suites.h"
 #include "model/core/camera_rig.h"
@@ -25,9 +30,30 @@ BatchInput RigBatch(const ModelConfig& c, int64_t batch, bool with_history) {
   return in;
 }
 
+constexpr char kEndToEndSuffix[] = "-e2e";
+
+// For each "<p>-e2e" with "<p>" also measured: the e2e / detection-only forward ratio per batch.
+void PrintHeadOverheads(const std::map<std::pair<std::string, int64_t>, double>& ms) {
+  const size_t suffix = sizeof(kEndToEndSuffix) - 1;
+  for (const auto& [key, e2e_ms] : ms) {
+    const std::string& preset = key.first;
+    if (preset.size() <= suffix || preset.compare(preset.size() - suffix, suffix, kEndToEndSuffix) != 0) continue;
+    const auto detection = ms.find({preset.substr(0, preset.size() - suffix), key.second});
+    if (detection == ms.end()) continue;
+    Record("e2e_heads")
+        .Add("preset", preset)
+        .Add("batch", key.second)
+        .Add("detection_only_ms", detection->second)
+        .Add("with_heads_ms", e2e_ms)
+        .Add("ratio", e2e_ms / detection->second)
+        .Print();
+  }
+}
+
 }  // namespace
 
 void RunForwardSuite(const BenchContext& ctx) {
+  std::map<std::pair<std::string, int64_t>, double> medians;
   for (const std::string& preset : ctx.presets) {
     const ModelConfig c = Preset(preset);
     torch::manual_seed(0);
@@ -37,8 +63,9 @@ void RunForwardSuite(const BenchContext& ctx) {
     torch::NoGradGuard no_grad;
     for (int64_t batch : ctx.batch_sizes) {
       const BatchInput in = RigBatch(c, batch, /*with_history=*/true);
-      const int repeats = preset == "base" ? 1 : ctx.repeats;
+      const int repeats = preset.rfind("base", 0) == 0 ? 1 : ctx.repeats;
       const double ms = MedianMs([&] { model->forward(in); }, repeats);
+      medians[{preset, batch}] = ms;
       Record("forward")
           .Add("preset", preset)
           .Add("batch", batch)
@@ -50,6 +77,7 @@ void RunForwardSuite(const BenchContext& ctx) {
           .Print();
     }
   }
+  PrintHeadOverheads(medians);
 }
 
 }  // namespace mambabev::bench

@@ -470,5 +470,32 @@ TEST_F(GrpcServiceTest, CancelDropsTheFramesNotYetRunAndANewStreamSendsThemAgain
   }
 }
 
+TEST_F(GrpcServiceTest, ADetectPastItsDeadlineIsDroppedBeforeItRuns) {
+  Start();
+  ASSERT_TRUE(client_->Detect(Frame("unary", 0, true)).ok());
+  model_->Block();
+  std::thread first([&] { EXPECT_TRUE(client_->Detect(Frame("unary", 1)).ok()); });
+  model_->WaitForCalls(2);  // frame 1 runs; frame 2 will wait behind it
+  {
+    client::ClientOptions options;
+    options.target = "127.0.0.1:" + std::to_string(server_->port());
+    options.retry.max_attempts = 1;
+    options.call_timeout_ms = 200;
+    std::unique_ptr<client::MambaBevClient> impatient = client::MambaBevClient::Create(options).value();
+    EXPECT_EQ(impatient->Detect(Frame("unary", 2)).status().code(), absl::StatusCode::kDeadlineExceeded);
+  }
+  // Frame 2 was accepted (it waits behind frame 1 of its session), then its call expired.
+  EXPECT_EQ(client_->DescribeSession("unary")->frames_queued(), 2);
+  model_->Unblock();
+  first.join();
+  while (client_->DescribeSession("unary")->frames_queued() > 0) absl::SleepFor(absl::Milliseconds(5));
+  EXPECT_EQ(client_->DescribeSession("unary")->frames_processed(), 2);
+  EXPECT_EQ(model_->batches().size(), 2u);  // frame 2 never ran
+  // Its timestamp was released: the same frame can be sent again.
+  const absl::StatusOr<v1::FrameResult> again = client_->Detect(Frame("unary", 2));
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_EQ(again->frame_index(), 2);
+}
+
 }  // namespace
 }  // namespace mambabev

@@ -1,5 +1,8 @@
 #include "server/grpc/mambabev_service.h"
 
+#include <atomic>
+#include <memory>
+
 #include <memory>
 #include <utility>
 
@@ -153,6 +156,24 @@ absl::StatusOr<std::string> MambaBevService::QuerySession(
   return session;
 }
 
+namespace {
+
+// A unary Detect call: once the call is cancelled (by the client, its deadline or a dropped
+// connection) its frame, if not yet running, is answered CANCELLED without running, exactly as a
+// cancelled stream's frames are. Owned by gRPC: deletes itself in OnDone, which gRPC calls only
+// after Finish, so the frame's completion callback may use it until then.
+class DetectReactor : public grpc::ServerUnaryReactor {
+ public:
+  std::shared_ptr<const std::atomic<bool>> cancelled() const { return cancelled_; }
+  void OnCancel() override { cancelled_->store(true); }
+  void OnDone() override { delete this; }
+
+ private:
+  std::shared_ptr<std::atomic<bool>> cancelled_ = std::make_shared<std::atomic<bool>>(false);
+};
+
+}  // namespace
+
 grpc::ServerBidiReactor<v1::Frame, v1::FrameResult>* MambaBevService::StreamScene(
     grpc::CallbackServerContext* context) {
   return new StreamSceneReactor(this, context);
@@ -169,7 +190,8 @@ grpc::ServerUnaryReactor* MambaBevService::Detect(grpc::CallbackServerContext* c
     hub_->OnRejected(RejectReason::kInvalidFrame);
     return FinishUnary(context, request.status());
   }
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  auto* reactor = new DetectReactor();
+  request->cancelled = reactor->cancelled();
   auto done = [this, context, reactor, result](absl::StatusOr<FrameResult> outcome) {
     if (outcome.ok()) ResultToProto(*outcome, result);
     FinishWith(context, reactor, outcome.status());

@@ -8,6 +8,7 @@ add_library(mambabev_train STATIC
   checkpoint.cpp
   detection_loss.cpp
   detection_targets.cpp
+  end_to_end_loss.cpp
   hungarian_matcher.cpp
   lr_schedule.cpp
   scene_dataset.cpp

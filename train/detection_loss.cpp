@@ -16,7 +16,8 @@ torch::Tensor SigmoidFocalLoss(const torch::Tensor& logits, const torch::Tensor&
 
 LayerLoss LayerDetectionLoss(const torch::Tensor& cls_logits, const torch::Tensor& box_codes,
                              const std::vector<DetectionTargets>& targets,
-                             const DetectionLossOptions& options, int64_t* num_matched) {
+                             const DetectionLossOptions& options, int64_t* num_matched,
+                             std::vector<Assignment>* assignments) {
   TORCH_CHECK(cls_logits.size(0) == static_cast<int64_t>(targets.size()), "cls_logits has ",
               cls_logits.size(0), " samples, targets ", targets.size());
   const auto device = cls_logits.device();
@@ -26,6 +27,7 @@ LayerLoss LayerDetectionLoss(const torch::Tensor& cls_logits, const torch::Tenso
   torch::Tensor cls_sum = torch::zeros({}, cls_logits.options());
   torch::Tensor box_sum = torch::zeros({}, box_codes.options());
   int64_t matched = 0;
+  if (assignments != nullptr) assignments->clear();
   for (size_t b = 0; b < targets.size(); ++b) {
     const auto i = static_cast<int64_t>(b);
     const torch::Tensor logits = cls_logits[i], codes = box_codes[i];
@@ -45,6 +47,7 @@ LayerLoss LayerDetectionLoss(const torch::Tensor& cls_logits, const torch::Tenso
     const torch::Tensor pred = codes.index_select(0, queries);
     const torch::Tensor gt = targets[b].codes.to(device, codes.scalar_type()).index_select(0, gts);
     box_sum = box_sum + ((pred - gt).abs() * code_weights).sum();
+    if (assignments != nullptr) assignments->push_back(assignment);
   }
   if (num_matched != nullptr) *num_matched = matched;
   const double n = static_cast<double>(std::max<int64_t>(matched, 1));
@@ -58,9 +61,11 @@ DetectionLoss ComputeDetectionLoss(const torch::Tensor& cls_logits, const torch:
               "cls_logits and box_codes must be [L, B, Q, *]");
   DetectionLoss loss;
   loss.total = torch::zeros({}, cls_logits.options());
-  for (int64_t l = 0; l < cls_logits.size(0); ++l) {
-    LayerLoss layer =
-        LayerDetectionLoss(cls_logits[l], box_codes[l], targets, options, &loss.num_matched);
+  const int64_t layers = cls_logits.size(0);
+  for (int64_t l = 0; l < layers; ++l) {
+    LayerLoss layer = LayerDetectionLoss(cls_logits[l], box_codes[l], targets, options,
+                                         &loss.num_matched,
+                                         l + 1 == layers ? &loss.last_layer_assignments : nullptr);
     loss.total = loss.total + layer.cls + layer.box;
     loss.layers.push_back(std::move(layer));
   }

@@ -54,12 +54,16 @@ struct DetectionLoss {
   torch::Tensor total;            // scalar: the sum of every layer's cls + box
   std::vector<LayerLoss> layers;  // one per decoder layer, the last layer last
   int64_t num_matched = 0;        // matched pairs over the batch (per layer; equal for every layer)
+  // The last layer's matching, one per sample: the queries the end-to-end heads are trained on.
+  std::vector<Assignment> last_layer_assignments;
 };
 
-// One layer: cls_logits [B, Q, C], box_codes [B, Q, 10], targets one per sample.
+// One layer: cls_logits [B, Q, C], box_codes [B, Q, 10], targets one per sample. `assignments`,
+// when given, receives each sample's matching.
 LayerLoss LayerDetectionLoss(const torch::Tensor& cls_logits, const torch::Tensor& box_codes,
                              const std::vector<DetectionTargets>& targets,
-                             const DetectionLossOptions& options, int64_t* num_matched = nullptr);
+                             const DetectionLossOptions& options, int64_t* num_matched = nullptr,
+                             std::vector<Assignment>* assignments = nullptr);
 
 // Every layer: cls_logits [L, B, Q, C], box_codes [L, B, Q, 10] (BatchOutput's), targets one
 // per sample (on any device; moved to the outputs' device).

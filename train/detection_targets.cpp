@@ -24,6 +24,22 @@ bool InsideBevRange(const TrainingBox& box, const ModelConfig& config) {
 
 float FiniteOrZero(double v) { return std::isfinite(v) ? static_cast<float>(v) : 0.0f; }
 
+// Appends the future's positions minus `origin` (zeros where invalid) and its valid mask.
+void AppendFuture(const std::optional<TrainingFuture>& f, double origin_x, double origin_y,
+                  std::vector<float>* future, std::vector<uint8_t>* valid) {
+  const int num_valid = f.has_value() ? f->num_valid : 0;
+  for (int t = 0; t < kSceneFutureSteps; ++t) {
+    if (t < num_valid) {
+      const std::array<double, 2>& xy = f->xy[static_cast<size_t>(t)];
+      future->push_back(static_cast<float>(xy[0] - origin_x));
+      future->push_back(static_cast<float>(xy[1] - origin_y));
+    } else {
+      future->insert(future->end(), {0.0f, 0.0f});
+    }
+    valid->push_back(t < num_valid ? 1 : 0);
+  }
+}
+
 }  // namespace
 
 TargetCounts& TargetCounts::operator+=(const TargetCounts& other) {
@@ -47,12 +63,24 @@ std::array<float, 10> BoxCode(const TrainingBox& box) {
           FiniteOrZero(box.velocity_ego[1])};
 }
 
+PlanningTarget MakePlanningTarget(const TrainingFrame& frame) {
+  std::vector<float> future;
+  std::vector<uint8_t> valid;
+  AppendFuture(frame.ego_future, 0.0, 0.0, &future, &valid);
+  PlanningTarget target;
+  target.future = torch::tensor(future, torch::kFloat32).reshape({kSceneFutureSteps, 2});
+  target.valid = torch::tensor(valid, torch::kUInt8).to(torch::kBool);
+  target.command = frame.command;
+  return target;
+}
+
 absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<TrainingBox>& boxes,
                                                       const ModelConfig& config,
                                                       TargetCounts* counts) {
   TargetCounts local;
   std::vector<int64_t> labels;
-  std::vector<float> codes;
+  std::vector<float> codes, future;
+  std::vector<uint8_t> future_valid;
   for (size_t i = 0; i < boxes.size(); ++i) {
     const TrainingBox& box = boxes[i];
     const int64_t label = ModelClassIndex(box.class_name);
@@ -76,12 +104,16 @@ absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<Training
     labels.push_back(label);
     const std::array<float, 10> code = BoxCode(box);
     codes.insert(codes.end(), code.begin(), code.end());
+    AppendFuture(box.future, box.center_ego[0], box.center_ego[1], &future, &future_valid);
   }
   if (counts != nullptr) *counts = local;
   DetectionTargets targets;
   const auto g = static_cast<int64_t>(labels.size());
   targets.labels = torch::tensor(labels, torch::kInt64).reshape({g});
   targets.codes = torch::tensor(codes, torch::kFloat32).reshape({g, 10});
+  targets.future = torch::tensor(future, torch::kFloat32).reshape({g, kSceneFutureSteps, 2});
+  targets.future_valid =
+      torch::tensor(future_valid, torch::kUInt8).reshape({g, kSceneFutureSteps}).to(torch::kBool);
   return targets;
 }
 

@@ -1,5 +1,6 @@
 // Ground truth of one scene frame as the detection head's training targets: class indices into
-// ClassNames() and box codes in the layout the head predicts.
+// ClassNames() and box codes in the layout the head predicts; with each box, its future (the
+// motion head's target).
 //
 // Box code (model/head/prediction_branches.h, BoxCodesFromBranch), ego frame of the frame
 // (x forward, y left, z up):
@@ -14,7 +15,12 @@
 //     (mmdet3d's in_range_bev; z is not checked);
 //   - the box has lidar + radar points, or an unknown count (num_points != 0).
 // Unknown velocities (NaN in the scene) become 0, as mmdet3d's NuScenesDataset.get_ann_info
-// does. Threading: pure functions.
+// does.
+//
+// Box futures (end_to_end_loss.h): the box centre's future positions minus its current centre,
+// x and y in the frame's ego frame (m), at kSceneFutureStepS, 2 * kSceneFutureStepS, ...; VAD's
+// agent-centric trajectory targets (tools/data_converter/vad_nuscenes_converter.py, hustvl/VAD).
+// A box without a future has no valid step. Threading: pure functions.
 #pragma once
 
 #include <torch/torch.h>
@@ -32,6 +38,8 @@ namespace mambabev {
 struct DetectionTargets {
   torch::Tensor labels;  // [G] int64, index into ClassNames()
   torch::Tensor codes;   // [G, 10] float32, the box code above
+  torch::Tensor future;        // [G, kSceneFutureSteps, 2] float32: future minus centre (m)
+  torch::Tensor future_valid;  // [G, kSceneFutureSteps] bool, a prefix per box
 
   int64_t size() const { return labels.size(0); }
 };
@@ -48,6 +56,16 @@ struct TargetCounts {
 
 // Box code of one box from its ego-frame fields (NaN velocity components become 0).
 std::array<float, 10> BoxCode(const TrainingBox& box);
+
+// The planning head's target of one frame (VAD's ego_fut_trajs, ego_fut_masks, ego_fut_cmd):
+// the ego's future positions in the frame's ego frame (the ego at the origin now).
+struct PlanningTarget {
+  torch::Tensor future;  // [kSceneFutureSteps, 2] float32 (m); 0 where invalid
+  torch::Tensor valid;   // [kSceneFutureSteps] bool, a prefix; none valid without an ego future
+  int64_t command = 2;   // index into the planning head's trajectories (kDrivingCommands order)
+};
+
+PlanningTarget MakePlanningTarget(const TrainingFrame& frame);
 
 // The targets of one frame's boxes, on the CPU. `counts`, when given, receives what the filters
 // did. InvalidArgument naming boxes[i].class_name for a class the model does not know.

@@ -66,5 +66,36 @@ TEST(DetectionTargetsTest, UnknownClassIsAnError) {
   EXPECT_NE(t.status().message().find("boxes[1].class_name"), std::string::npos);
 }
 
+TEST(DetectionTargetsTest, FuturesAreRelativeToTheBoxCentreWithTheirValidPrefix) {
+  TrainingBox moving = Box("car", 10.0, -2.0);
+  moving.future = TrainingFuture{};
+  moving.future->xy[0] = {11.0, -2.5};
+  moving.future->xy[1] = {12.5, -3.0};
+  moving.future->num_valid = 2;
+  const absl::StatusOr<DetectionTargets> t =
+      MakeDetectionTargets({moving, Box("barrier", 1, 1)}, Preset("small"));
+  ASSERT_TRUE(t.ok()) << t.status();
+  ASSERT_EQ(t->future.sizes(), (std::vector<int64_t>{2, kSceneFutureSteps, 2}));
+  EXPECT_TRUE(torch::allclose(t->future[0].narrow(0, 0, 2), torch::tensor({{1.0f, -0.5f}, {2.5f, -1.0f}})));
+  EXPECT_EQ(t->future_valid[0].sum().item<int64_t>(), 2);
+  EXPECT_TRUE(t->future_valid[0][1].item<bool>());
+  EXPECT_FALSE(t->future_valid[0][2].item<bool>());
+  EXPECT_EQ(t->future_valid[1].sum().item<int64_t>(), 0);  // no future
+}
+
+TEST(DetectionTargetsTest, PlanningTargetIsTheEgoFutureAndTheCommand) {
+  TrainingFrame frame;
+  frame.command = 1;
+  EXPECT_EQ(MakePlanningTarget(frame).valid.sum().item<int64_t>(), 0);
+  frame.ego_future = TrainingFuture{};
+  for (int k = 0; k < kSceneFutureSteps; ++k)
+    frame.ego_future->xy[static_cast<size_t>(k)] = {2.0 * (k + 1), 0.1 * k};
+  frame.ego_future->num_valid = kSceneFutureSteps;
+  const PlanningTarget target = MakePlanningTarget(frame);
+  EXPECT_EQ(target.command, 1);
+  EXPECT_EQ(target.valid.sum().item<int64_t>(), kSceneFutureSteps);
+  EXPECT_TRUE(torch::allclose(target.future[5], torch::tensor({12.0f, 0.5f})));
+}
+
 }  // namespace
 }  // namespace mambabev

@@ -7,6 +7,21 @@
 namespace mambabev {
 namespace {
 
+static_assert(kSceneFutureSteps == kFutureSteps && kSceneFutureStepS == kFutureStepS,
+              "training_scene.h's future layout must be the scene format's");
+static_assert(static_cast<int>(DrivingCommand::kTurnRight) == 0 &&
+                  static_cast<int>(DrivingCommand::kTurnLeft) == 1 &&
+                  static_cast<int>(DrivingCommand::kGoStraight) == 2,
+              "scene commands must index the planning head's trajectories");
+
+std::optional<TrainingFuture> FutureOf(const std::optional<FutureTrajectory>& f) {
+  if (!f.has_value()) return std::nullopt;
+  TrainingFuture future;
+  for (size_t t = 0; t < future.xy.size(); ++t) future.xy[t] = f->xy[t];
+  future.num_valid = f->NumValid();
+  return future;
+}
+
 TrainingBox BoxOf(const GroundTruthBox& b) {
   TrainingBox box;
   box.class_name = b.class_name;
@@ -15,6 +30,7 @@ TrainingBox BoxOf(const GroundTruthBox& b) {
   box.yaw_ego = b.yaw_ego;
   box.velocity_ego = b.velocity_ego;
   box.num_points = b.NumPoints();
+  box.future = FutureOf(b.future);
   return box;
 }
 
@@ -29,9 +45,11 @@ TrainingFrame FrameOf(const Frame& f, const std::string& dir) {
   frame.can.velocity_mps = f.can.velocity_mps;
   frame.can.acceleration_mps2 = f.can.acceleration_mps2;
   frame.can.rotation_rate_radps = {0.0, 0.0, f.can.yaw_rate_radps};
+  frame.command = static_cast<int>(f.command);
   if (f.ground_truth.has_value()) {
     frame.boxes.emplace();
     for (const GroundTruthBox& b : f.ground_truth->boxes) frame.boxes->push_back(BoxOf(b));
+    frame.ego_future = FutureOf(f.ground_truth->ego_future);
   }
   return frame;
 }

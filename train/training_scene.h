@@ -20,6 +20,19 @@
 
 namespace mambabev {
 
+// Future trajectories of the scene format: kSceneFutureSteps positions kSceneFutureStepS apart
+// (training_scene.cpp checks these against tools/scene/scene.h).
+inline constexpr int kSceneFutureSteps = 6;
+inline constexpr double kSceneFutureStepS = 0.5;
+
+// Positions at kSceneFutureStepS, 2 * kSceneFutureStepS, ... after the frame, in that frame's ego
+// frame (m). The first num_valid steps are valid (the scene format's valid masks are prefixes);
+// the positions of the others are meaningless.
+struct TrainingFuture {
+  std::array<std::array<double, 2>, kSceneFutureSteps> xy{};
+  int num_valid = 0;
+};
+
 // One annotated box, ego-frame fields only.
 struct TrainingBox {
   std::string class_name;
@@ -28,6 +41,7 @@ struct TrainingBox {
   double yaw_ego = 0.0;                // heading of the length axis from ego x (rad)
   std::array<double, 2> velocity_ego{};  // m/s; NaN where unknown
   int num_points = -1;                 // lidar + radar points; -1 unknown
+  std::optional<TrainingFuture> future;  // the box centre's future positions (motion ground truth)
 };
 
 struct TrainingCamera {
@@ -44,7 +58,11 @@ struct TrainingFrame {
   Pose ego_pose;  // ego -> global
   std::vector<TrainingCamera> cameras;
   CanSignals can;  // velocity, acceleration, yaw rate as rotation_rate z (as the streaming client sends it)
+  // VAD's driving command as an index into the planning head's trajectories (kDrivingCommands
+  // order: 0 turn right, 1 turn left, 2 go straight; the scene format's values).
+  int command = 2;
   std::optional<std::vector<TrainingBox>> boxes;  // absent: the frame has no ground truth
+  std::optional<TrainingFuture> ego_future;       // planning ground truth; only with boxes
 };
 
 struct TrainingScene {

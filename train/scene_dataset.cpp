@@ -116,6 +116,7 @@ absl::Status SceneDataset::AddScene(TrainingScene scene) {
     }
     samples_.push_back(SampleRef{index, f});
     targets_.push_back(*std::move(targets));
+    planning_targets_.push_back(MakePlanningTarget(frame));
     ++counts_.samples;
   }
   if (counts_.samples == samples_before) ++counts_.scenes_without_samples;

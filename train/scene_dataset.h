@@ -76,6 +76,7 @@ class SceneDataset {
   const std::vector<SampleRef>& samples() const { return samples_; }
   const DatasetCounts& counts() const { return counts_; }
   const DetectionTargets& targets(size_t sample) const { return targets_[sample]; }
+  const PlanningTarget& planning_target(size_t sample) const { return planning_targets_[sample]; }
 
   // The frames of `sample`'s temporal queue in time order, the sample's frame last.
   // queue_length >= 1.
@@ -102,6 +103,7 @@ class SceneDataset {
   std::vector<TrainingScene> scenes_;
   std::vector<SampleRef> samples_;
   std::vector<DetectionTargets> targets_;  // per sample
+  std::vector<PlanningTarget> planning_targets_;  // per sample
   DatasetCounts counts_;
 };
 

@@ -21,7 +21,7 @@ namespace mambabev {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base|CONFIG.json]\n"
+    "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base[-e2e]|CONFIG.json]\n"
     "         [--steps=1000] [--batch=1] [--lr=2e-4] [--seed=0] [--queue_length=3]\n"
     "         [--warmup_iters=500] [--threads=0] [--checkpoint_every=500] [--log_every=10]\n"
     "         [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"

@@ -65,6 +65,13 @@ std::string TrainerOptions::Problem() const {
   if (max_skipped_steps < 0)
     return absl::StrCat("max_skipped_steps must be >= 0; was ", max_skipped_steps);
   if (std::string p = optimizer.Problem(); !p.empty()) return p;
+  if ((model.motion_head || model.planning_head) &&
+      (model.future_steps != kSceneFutureSteps || model.future_step_s != kSceneFutureStepS)) {
+    return absl::StrCat("the motion and planning heads train on scene futures of ",
+                        kSceneFutureSteps, " steps of ", kSceneFutureStepS,
+                        " s; the config has future_steps ", model.future_steps,
+                        " and future_step_s ", model.future_step_s);
+  }
   LrScheduleOptions s = schedule;
   s.base_lr = optimizer.lr;
   s.total_iters = steps;
@@ -91,6 +98,11 @@ Trainer::Trainer(const TrainerOptions& options, std::unique_ptr<SceneDataset> da
   torch::manual_seed(options_.seed);
   model_ = MambaBEV(options_.model);
   optimizer_ = std::make_unique<TrainingOptimizer>(*model_, options_.optimizer);
+  auto modules = model_->named_modules();
+  if (options_.model.motion_head)
+    motion_head_ = std::dynamic_pointer_cast<MotionHeadImpl>(modules["pts_bbox_head.motion_head"]);
+  if (options_.model.planning_head)
+    planning_head_ = std::dynamic_pointer_cast<PlanningHeadImpl>(modules["pts_bbox_head.planning_head"]);
   state_.seed = options_.seed;
   state_.batch = options_.batch;
   state_.queue_length = options_.queue_length;
@@ -140,7 +152,8 @@ absl::StatusOr<StepReport> Trainer::Step() {
   std::vector<torch::Tensor> prev_bev;
   std::vector<DetectionTargets> targets;
   model_->eval();
-  for (size_t index : BatchSamples(state_.iteration)) {
+  const std::vector<size_t> samples = BatchSamples(state_.iteration);
+  for (size_t index : samples) {
     const SampleRef& sample = dataset_->samples()[index];
     const std::vector<size_t> queue =
         dataset_->QueueFrames(sample, options_.queue_length, queue_rng);
@@ -159,11 +172,14 @@ absl::StatusOr<StepReport> Trainer::Step() {
   }
 
   model_->train();
-  const BatchOutput out = model_->forward(Stack(current, prev_bev, options_.model));
+  const BatchInput input = Stack(current, prev_bev, options_.model);
+  const BatchOutput out = model_->forward(input);
   const DetectionLoss loss =
       ComputeDetectionLoss(out.cls_logits, out.box_codes, targets, options_.loss);
+  torch::Tensor total = loss.total;
+  AddEndToEndLosses(input, out, loss, targets, samples, &total, &report);
   report.lr = LearningRateAt(options_.schedule, state_.iteration);
-  report.loss = loss.total.item<double>();
+  report.loss = total.item<double>();
   for (const LayerLoss& layer : loss.layers) {
     report.layer_cls.push_back(layer.cls.item<double>());
     report.layer_box.push_back(layer.box.item<double>());
@@ -173,7 +189,7 @@ absl::StatusOr<StepReport> Trainer::Step() {
 
   optimizer_->ZeroGrad();
   if (std::isfinite(report.loss)) {
-    loss.total.backward();
+    total.backward();
     report.grad_norm = optimizer_->ClipGradients();
   }
   report.skipped = !std::isfinite(report.loss) || !std::isfinite(report.grad_norm);
@@ -192,6 +208,38 @@ absl::StatusOr<StepReport> Trainer::Step() {
         report.samples, ": loss ", report.loss, ", grad norm ", report.grad_norm));
   }
   return report;
+}
+
+void Trainer::AddEndToEndLosses(const BatchInput& input, const BatchOutput& out,
+                                const DetectionLoss& detection,
+                                const std::vector<DetectionTargets>& targets,
+                                const std::vector<size_t>& samples, torch::Tensor* total,
+                                StepReport* report) {
+  if (!motion_head_ && !planning_head_) return;
+  report->end_to_end = true;
+  const int64_t last = out.cls_logits.size(0) - 1;
+  const std::vector<Assignment>& matched = detection.last_layer_assignments;
+  const torch::Tensor index =
+      TrainingAgentIndex(out.cls_logits[last], matched, options_.model.motion_agents());
+  const Agents agents = GatherAgents(index, out.box_codes[last], out.query_features);
+  if (motion_head_) {
+    const MotionOutput motion = motion_head_->forward(agents, out.bev);
+    const MotionLoss loss = ComputeMotionLoss(motion.positions, motion.mode_logits,
+                                              MakeAgentTargets(index, matched, targets),
+                                              options_.end_to_end_loss);
+    *total = *total + loss.traj + loss.mode;
+    report->loss_motion = loss.traj.item<double>();
+    report->loss_mode = loss.mode.item<double>();
+  }
+  if (planning_head_) {
+    std::vector<PlanningTarget> plan_targets;
+    for (size_t sample : samples) plan_targets.push_back(dataset_->planning_target(sample));
+    const torch::Tensor plan =
+        ComputePlanningLoss(planning_head_->forward(agents, out.bev, input.can_bus), plan_targets,
+                            options_.end_to_end_loss);
+    *total = *total + plan;
+    report->loss_plan = plan.item<double>();
+  }
 }
 
 absl::Status Trainer::SaveCheckpoint(const std::string& dir) const {

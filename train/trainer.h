@@ -8,7 +8,10 @@
 //      map of the one before (the first has none), as BEVFormer's obtain_history_bev; their last
 //      BEV map is the sample's previous BEV.
 //   3. The batch of samples runs in training mode with gradients (dropout masks drawn from
-//      torch's generator seeded from (seed, i)); DetectionLoss over every decoder layer.
+//      torch's generator seeded from (seed, i)); DetectionLoss over every decoder layer. With the
+//      motion or planning head in the config, the heads run again on the training agents
+//      (end_to_end_loss.h: the last layer's matched queries and the top-scoring others) and their
+//      losses join the total; the forward pass's own run of the heads is not used.
 //   4. A non-finite loss or gradient norm skips the update (counted, reported); otherwise
 //      gradients are clipped and AdamW steps with LearningRateAt(i).
 // The weights start from torch::manual_seed(seed). Every random draw of step i depends only on
@@ -29,7 +32,10 @@
 #include "model/core/config.h"
 #include "model/mambabev.h"
 #include "train/checkpoint.h"
+#include "model/head/motion_head.h"
+#include "model/head/planning_head.h"
 #include "train/detection_loss.h"
+#include "train/end_to_end_loss.h"
 #include "train/lr_schedule.h"
 #include "train/scene_dataset.h"
 #include "train/training_optimizer.h"
@@ -49,10 +55,13 @@ struct TrainerOptions {
   // base_lr and total_iters are taken from optimizer.lr and steps.
   LrScheduleOptions schedule;
   DetectionLossOptions loss;
+  EndToEndLossOptions end_to_end_loss;  // used with config.motion_head / planning_head
   // Steps skipped for a non-finite loss or gradient before training stops.
   int64_t max_skipped_steps = 10;
 
-  // "" when valid, else the first problem ("batch must be positive; was 0").
+  // "" when valid, else the first problem ("batch must be positive; was 0"). With an end-to-end
+  // head, the config's future steps must be the scene format's (kSceneFutureSteps at
+  // kSceneFutureStepS).
   std::string Problem() const;
 };
 
@@ -60,10 +69,14 @@ struct TrainerOptions {
 struct StepReport {
   int64_t iteration = 0;  // the step's index (0-based)
   double lr = 0.0;        // head learning rate (the backbone's is lr * backbone_lr_mult)
-  double loss = 0.0;      // total over every decoder layer
+  double loss = 0.0;      // total: every decoder layer's detection loss + the end-to-end parts
   double loss_cls = 0.0;  // last decoder layer's parts
   double loss_box = 0.0;
   std::vector<double> layer_cls, layer_box;  // every layer, the last last
+  bool end_to_end = false;  // the config has a motion or planning head; else the next three are 0
+  double loss_motion = 0.0;  // MotionLoss::traj (0 without the motion head)
+  double loss_mode = 0.0;    // MotionLoss::mode
+  double loss_plan = 0.0;    // ComputePlanningLoss (0 without the planning head)
   int64_t num_gt = 0;         // ground-truth boxes in the batch
   double grad_norm = 0.0;     // before clipping
   int64_t history_frames = 0; // frames run without gradients for the batch's queues
@@ -98,10 +111,18 @@ class Trainer {
   std::vector<size_t> BatchSamples(int64_t iteration);
   absl::StatusOr<torch::Tensor> HistoryBev(const SampleRef& sample,
                                            const std::vector<size_t>& queue);
+  // The end-to-end heads' losses on the training agents, added to *total; parts into *report.
+  void AddEndToEndLosses(const BatchInput& input, const BatchOutput& out,
+                         const DetectionLoss& detection,
+                         const std::vector<DetectionTargets>& targets,
+                         const std::vector<size_t>& samples, torch::Tensor* total,
+                         StepReport* report);
 
   TrainerOptions options_;
   std::unique_ptr<SceneDataset> dataset_;
   MambaBEV model_{nullptr};
+  std::shared_ptr<MotionHeadImpl> motion_head_;      // the model's, or null without one
+  std::shared_ptr<PlanningHeadImpl> planning_head_;  // the model's, or null without one
   std::unique_ptr<TrainingOptimizer> optimizer_;
   TrainerState state_;
   int64_t order_epoch_ = -1;       // epoch of order_

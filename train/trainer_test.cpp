@@ -34,11 +34,12 @@ class TrainerTest : public ::testing::Test {
     ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
   }
 
-  // The small preset at a quarter of its image size, so that a step takes well under a second.
-  static TrainerOptions Options(const std::string& scene) {
+  // The small preset (or `preset`) at a quarter of its image size, so that a step takes well
+  // under a second.
+  static TrainerOptions Options(const std::string& scene, const std::string& preset = "small") {
     TrainerOptions o;
     o.scene_paths = {(root_ / scene).string()};
-    o.model = Preset("small");
+    o.model = Preset(preset);
     o.model.image_height = 64;
     o.model.image_width = 128;
     o.model.content_height = 63;
@@ -55,14 +56,20 @@ class TrainerTest : public ::testing::Test {
     return t.ok() ? *std::move(t) : nullptr;
   }
 
-  static std::vector<double> Losses(Trainer& trainer, int steps) {
-    std::vector<double> losses;
+  static std::vector<StepReport> Reports(Trainer& trainer, int steps) {
+    std::vector<StepReport> reports;
     for (int i = 0; i < steps; ++i) {
       absl::StatusOr<StepReport> r = trainer.Step();
       EXPECT_TRUE(r.ok()) << r.status();
       if (!r.ok()) break;
-      losses.push_back(r->loss);
+      reports.push_back(*std::move(r));
     }
+    return reports;
+  }
+
+  static std::vector<double> Losses(Trainer& trainer, int steps) {
+    std::vector<double> losses;
+    for (const StepReport& r : Reports(trainer, steps)) losses.push_back(r.loss);
     return losses;
   }
 
@@ -90,6 +97,56 @@ TEST_F(TrainerTest, OverfitsOneFrame) {
   EXPECT_LT(losses.back(), 0.75 * losses.front()) << "first " << losses.front() << " last " << losses.back();
 }
 
+// Mean of `field` over the first and the last `n` reports.
+std::pair<double, double> FirstAndLast(const std::vector<StepReport>& r, double StepReport::*field,
+                                       size_t n) {
+  double first = 0.0, last = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    first += r[i].*field / static_cast<double>(n);
+    last += r[r.size() - 1 - i].*field / static_cast<double>(n);
+  }
+  return {first, last};
+}
+
+TEST_F(TrainerTest, EndToEndHeadsLowerTheirLossesOnOneFrame) {
+  TrainerOptions o = Options("one", "small-e2e");
+  o.queue_length = 1;
+  o.optimizer.lr = 3e-3;
+  std::unique_ptr<Trainer> trainer = Make(o);
+  ASSERT_NE(trainer, nullptr);
+  const std::vector<StepReport> r = Reports(*trainer, 20);
+  ASSERT_EQ(r.size(), 20u);
+  EXPECT_TRUE(r[0].end_to_end);
+  EXPECT_GT(r[0].loss_motion, 0.0);
+  EXPECT_GT(r[0].loss_mode, 0.0);
+  EXPECT_GT(r[0].loss_plan, 0.0);
+  EXPECT_GT(r[0].loss, r[0].loss_motion + r[0].loss_mode + r[0].loss_plan);
+  // On this machine: motion 1.40 -> 1.12, mode 0.25 -> 0.08, plan 0.98 -> 0.36.
+  const auto [motion_first, motion_last] = FirstAndLast(r, &StepReport::loss_motion, 3);
+  EXPECT_LT(motion_last, 0.9 * motion_first);
+  const auto [mode_first, mode_last] = FirstAndLast(r, &StepReport::loss_mode, 3);
+  EXPECT_LT(mode_last, 0.5 * mode_first);
+  const auto [plan_first, plan_last] = FirstAndLast(r, &StepReport::loss_plan, 3);
+  EXPECT_LT(plan_last, 0.6 * plan_first);
+}
+
+TEST_F(TrainerTest, DetectionPresetsHaveNoEndToEndParts) {
+  TrainerOptions o = Options("one");
+  o.queue_length = 1;
+  const std::vector<StepReport> r = Reports(*Make(o), 1);
+  ASSERT_EQ(r.size(), 1u);
+  EXPECT_FALSE(r[0].end_to_end);
+  EXPECT_EQ(r[0].loss_motion + r[0].loss_mode + r[0].loss_plan, 0.0);
+}
+
+TEST_F(TrainerTest, EndToEndHeadsNeedTheSceneFutureSteps) {
+  TrainerOptions o = Options("one", "small-e2e");
+  o.model.future_steps = 4;
+  const auto t = Trainer::Create(o);
+  ASSERT_EQ(t.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(t.status().message().find("future_steps 4"), std::string::npos) << t.status();
+}
+
 TEST_F(TrainerTest, SameSeedGivesIdenticalLossesAndAnotherSeedDoesNot) {
   const TrainerOptions o = Options("four");
   const std::vector<double> a = Losses(*Make(o), 3);
@@ -102,7 +159,8 @@ TEST_F(TrainerTest, SameSeedGivesIdenticalLossesAndAnotherSeedDoesNot) {
 }
 
 TEST_F(TrainerTest, ResumedRunRepeatsTheUninterruptedRun) {
-  const TrainerOptions o = Options("four");  // queue 3: history frames, dropout, BatchNorm stats
+  // queue 3: history frames, dropout, BatchNorm stats; the end-to-end heads and their losses.
+  const TrainerOptions o = Options("four", "small-e2e");
   const std::vector<double> whole = Losses(*Make(o), 4);
   ASSERT_EQ(whole.size(), 4u);
 

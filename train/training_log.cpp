@@ -16,7 +16,10 @@
 namespace mambabev {
 namespace {
 
-constexpr char kHeader[] = "step,lr,loss,loss_cls,loss_box,num_gt,grad_norm,skipped,seconds";
+constexpr char kHeader[] =
+    "step,lr,loss,loss_cls,loss_box,loss_motion,loss_mode,loss_plan,num_gt,grad_norm,skipped,seconds";
+constexpr size_t kColumns = 12;
+constexpr size_t kSkippedColumn = 10;
 
 // The kept rows of an existing CSV (lines whose step < keep_below_step), and their points.
 void ReadKeptRows(const std::string& path, int64_t keep_below_step, std::vector<std::string>* rows,
@@ -26,11 +29,13 @@ void ReadKeptRows(const std::string& path, int64_t keep_below_step, std::vector<
   while (std::getline(in, line)) {
     const std::vector<std::string> f = absl::StrSplit(line, ',');
     LossPoint p;
-    if (f.size() != 9 || !absl::SimpleAtoi(f[0], &p.step) || p.step >= keep_below_step) continue;
+    if (f.size() != kColumns || !absl::SimpleAtoi(f[0], &p.step) || p.step >= keep_below_step)
+      continue;
     rows->push_back(line);
-    if (f[7] == "1") continue;
+    if (f[kSkippedColumn] == "1") continue;
     if (absl::SimpleAtod(f[2], &p.loss) && absl::SimpleAtod(f[3], &p.loss_cls) &&
-        absl::SimpleAtod(f[4], &p.loss_box))
+        absl::SimpleAtod(f[4], &p.loss_box) && absl::SimpleAtod(f[5], &p.loss_motion) &&
+        absl::SimpleAtod(f[6], &p.loss_mode) && absl::SimpleAtod(f[7], &p.loss_plan))
       points->push_back(p);
   }
 }
@@ -57,12 +62,15 @@ absl::StatusOr<LossCsv> LossCsv::Open(const std::string& path, int64_t keep_belo
 }
 
 absl::Status LossCsv::Append(const StepReport& r, double seconds) {
-  out_ << absl::StrFormat("%d,%.9g,%.9g,%.9g,%.9g,%d,%.9g,%d,%.4f\n", r.iteration, r.lr, r.loss,
-                          r.loss_cls, r.loss_box, r.num_gt, r.grad_norm, r.skipped ? 1 : 0,
-                          seconds);
+  out_ << absl::StrFormat("%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%.9g,%d,%.4f\n", r.iteration,
+                          r.lr, r.loss, r.loss_cls, r.loss_box, r.loss_motion, r.loss_mode,
+                          r.loss_plan, r.num_gt, r.grad_norm, r.skipped ? 1 : 0, seconds);
   out_.flush();
   if (!out_) return absl::InternalError(absl::StrCat("cannot write ", path_));
-  if (!r.skipped) points_.push_back(LossPoint{r.iteration, r.loss, r.loss_cls, r.loss_box});
+  if (!r.skipped) {
+    points_.push_back(LossPoint{r.iteration, r.loss, r.loss_cls, r.loss_box, r.loss_motion,
+                                r.loss_mode, r.loss_plan});
+  }
   return absl::OkStatus();
 }
 
@@ -70,9 +78,14 @@ std::string ProgressLine(const StepReport& r, int64_t total_steps, double steps_
   const double eta = steps_per_s > 0.0
                          ? static_cast<double>(total_steps - r.iteration - 1) / steps_per_s
                          : 0.0;
-  return absl::StrFormat("step %d/%d  loss %.4f (cls %.4f box %.4f)  gt %d  lr %.2e  %.2f steps/s  ETA %s%s",
-                         r.iteration + 1, total_steps, r.loss, r.loss_cls, r.loss_box, r.num_gt,
-                         r.lr, steps_per_s, Duration(eta), r.skipped ? "  SKIPPED" : "");
+  const std::string end_to_end =
+      r.end_to_end ? absl::StrFormat(" motion %.4f mode %.4f plan %.4f", r.loss_motion, r.loss_mode,
+                                     r.loss_plan)
+                   : "";
+  return absl::StrFormat(
+      "step %d/%d  loss %.4f (cls %.4f box %.4f%s)  gt %d  lr %.2e  %.2f steps/s  ETA %s%s",
+      r.iteration + 1, total_steps, r.loss, r.loss_cls, r.loss_box, end_to_end, r.num_gt, r.lr,
+      steps_per_s, Duration(eta), r.skipped ? "  SKIPPED" : "");
 }
 
 absl::Status WriteLossCurvePng(const std::vector<LossPoint>& points, const std::string& path) {
@@ -107,8 +120,15 @@ absl::Status WriteLossCurvePng(const std::vector<LossPoint>& points, const std::
   };
   const Series series[] = {{"loss (all layers)", &LossPoint::loss, cv::Scalar(0, 0, 0)},
                            {"cls (last layer)", &LossPoint::loss_cls, cv::Scalar(200, 80, 0)},
-                           {"box (last layer)", &LossPoint::loss_box, cv::Scalar(0, 120, 230)}};
+                           {"box (last layer)", &LossPoint::loss_box, cv::Scalar(0, 120, 230)},
+                           {"motion", &LossPoint::loss_motion, cv::Scalar(0, 160, 0)},
+                           {"mode", &LossPoint::loss_mode, cv::Scalar(160, 0, 160)},
+                           {"plan", &LossPoint::loss_plan, cv::Scalar(0, 0, 200)}};
   for (size_t s = 0; s < std::size(series); ++s) {
+    const bool all_zero = std::all_of(points.begin(), points.end(), [&](const LossPoint& p) {
+      return p.*series[s].field == 0.0;
+    });
+    if (all_zero) continue;
     std::vector<cv::Point> line;
     for (const LossPoint& p : points)
       line.push_back(to_pixel(static_cast<double>(p.step), p.*series[s].field));

@@ -1,8 +1,9 @@
 // What a training run shows and keeps: a CSV row per step, a progress line, and the loss curve
 // as a PNG.
 //
-// CSV columns: step, lr, loss, loss_cls, loss_box (the last decoder layer's parts), num_gt,
-// grad_norm, skipped (0/1), seconds (wall time of the step).
+// CSV columns: step, lr, loss, loss_cls, loss_box (the last decoder layer's parts), loss_motion,
+// loss_mode, loss_plan (the end-to-end heads' parts, 0 without the heads), num_gt, grad_norm,
+// skipped (0/1), seconds (wall time of the step).
 //
 // Threading: one thread at a time.
 #pragma once
@@ -20,6 +21,7 @@ namespace mambabev {
 struct LossPoint {
   int64_t step = 0;
   double loss = 0.0, loss_cls = 0.0, loss_box = 0.0;
+  double loss_motion = 0.0, loss_mode = 0.0, loss_plan = 0.0;
 };
 
 class LossCsv {
@@ -42,10 +44,12 @@ class LossCsv {
   std::vector<LossPoint> points_;
 };
 
-// "step 120/1000  loss 12.34 (cls 1.02 box 2.31)  gt 38  lr 1.9e-04  2.1 steps/s  ETA 7m01s".
+// "step 120/1000  loss 12.34 (cls 1.02 box 2.31)  gt 38  lr 1.9e-04  2.1 steps/s  ETA 7m01s",
+// with the end-to-end heads "(cls 1.02 box 2.31 motion 0.52 mode 0.11 plan 0.20)".
 std::string ProgressLine(const StepReport& report, int64_t total_steps, double steps_per_s);
 
-// Total, classification and box loss (last layer) against the step, on a white canvas with
+// Total, classification and box loss (last layer), and the end-to-end parts where any is not 0,
+// against the step, on a white canvas with
 // axes labelled by the ranges. Internal when the file cannot be written; InvalidArgument for
 // no points.
 absl::Status WriteLossCurvePng(const std::vector<LossPoint>& points, const std::string& path);

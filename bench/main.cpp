@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "bench/suites.h"
+#include "model/core/allocator.h"
 
 namespace {
 
@@ -42,6 +43,7 @@ constexpr const char* kUsage =
 
 int main(int argc, char** argv) {
   using namespace mambabev::bench;
+  mambabev::KeepLargeAllocationsInHeap();  // as the server does
   BenchContext ctx;
   ctx.threads = static_cast<int>(std::thread::hardware_concurrency());
   std::set<std::string> suites;

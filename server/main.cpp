@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
+#include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
 #include "server/grpc/mambabev_server.h"
@@ -210,6 +211,7 @@ int Run() {
 }  // namespace mambabev::server
 
 int main(int argc, char** argv) {
+  mambabev::KeepLargeAllocationsInHeap();  // before any thread starts
   absl::SetProgramUsageMessage("Serves MambaBEV over gRPC. See --help for the flags.");
   absl::ParseCommandLine(argc, argv);
   return mambabev::server::Run();

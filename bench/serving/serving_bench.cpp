@@ -26,6 +26,7 @@
 #include "client/mambabev_client.h"
 #include "client/scene_stream.h"
 #include "client/synthetic_frame.h"
+#include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
 #include "server/core/preprocessor.h"
@@ -223,6 +224,7 @@ int Run() {
 }  // namespace mambabev::bench
 
 int main(int argc, char** argv) {
+  mambabev::KeepLargeAllocationsInHeap();  // as the server does
   absl::ParseCommandLine(argc, argv);
   return mambabev::bench::Run();
 }

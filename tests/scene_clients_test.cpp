@@ -202,6 +202,28 @@ TEST_F(SceneClientsTest, StreamWithForecastsAndPlanWritesTheMotionAndPlanningPre
   EXPECT_FALSE(cv::imread((out / "bev" / "000000.png").string()).empty());
 }
 
+TEST_F(SceneClientsTest, StreamRefusesForecastsFromAModelWithoutTheHeadBeforeSending) {
+  testing::ServerProcess detection_only;
+  const int port = detection_only.Start({"--metrics_listen=", "--preset=small", "--threads=1",
+                                         "--preprocess_threads=1"});
+  ASSERT_GT(port, 0) << detection_only.log();
+  std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
+  const absl::Time deadline = absl::Now() + absl::Seconds(60);
+  while (absl::Now() < deadline && !client->CheckHealth().value_or(false)) {
+    absl::SleepFor(absl::Milliseconds(100));
+  }
+  const fs::path out = *dir_ / "stream-no-head-out";
+  const Output run = RunCommand(std::string(MAMBABEV_CLIENT_BINARY) +
+                                " stream --server=127.0.0.1:" + std::to_string(port) +
+                                " --scene=" + SceneDir() + " --out=" + out.string() +
+                                " --session=no-head --forecasts 2>&1");
+  EXPECT_EQ(run.exit_code, 2) << run.stdout_text;
+  EXPECT_NE(run.stdout_text.find("--forecasts: the served model (small) has no motion head"),
+            std::string::npos)
+      << run.stdout_text;
+  EXPECT_EQ(client->DescribeSession("no-head").status().code(), absl::StatusCode::kNotFound);
+}
+
 // The --json line(s) of a loadgen run.
 std::vector<nlohmann::json> JsonLines(const Output& run) {
   std::vector<nlohmann::json> out;

@@ -1,14 +1,17 @@
 # train/: mambabev-train, the MambaBEV trainer (docs/training.md). Reuses the server's frame
 # validation and preprocessing (mambabev_server_core), the scene reader (mambabev_scene), the
-# exact assignment solver (mambabev_eval) and the portable Rng (mambabev_synth).
+# exact assignment solver and the detection metrics (mambabev_eval) and the portable Rng
+# (mambabev_synth).
 find_package(absl REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
 add_library(mambabev_train STATIC
   checkpoint.cpp
   detection_loss.cpp
+  detection_scoring.cpp
   detection_targets.cpp
   end_to_end_loss.cpp
+  heldout_evaluation.cpp
   hungarian_matcher.cpp
   lr_schedule.cpp
   scene_dataset.cpp
@@ -32,10 +35,13 @@ target_link_libraries(mambabev-train PRIVATE mambabev_train)
 target_compile_options(mambabev-train PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_train ${CMAKE_CURRENT_SOURCE_DIR})
-# The trainer's tests generate synthetic scenes with the mambabev-scene binary.
+# Tests that generate synthetic scenes with the mambabev-scene binary.
+foreach(test mambabev_train_trainer_test mambabev_train_detection_scoring_test)
+  if(TARGET ${test})
+    add_dependencies(${test} mambabev-scene)
+    target_compile_definitions(${test} PRIVATE MAMBABEV_SCENE_BINARY="$<TARGET_FILE:mambabev-scene>")
+  endif()
+endforeach()
 if(TARGET mambabev_train_trainer_test)
-  add_dependencies(mambabev_train_trainer_test mambabev-scene)
-  target_compile_definitions(mambabev_train_trainer_test PRIVATE
-                             MAMBABEV_SCENE_BINARY="$<TARGET_FILE:mambabev-scene>")
   set_tests_properties(mambabev_train_trainer_test PROPERTIES TIMEOUT 600)
 endif()

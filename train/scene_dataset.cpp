@@ -11,6 +11,16 @@
 namespace mambabev {
 namespace {
 
+torch::Tensor Mat4Tensor(const Mat4& m) {
+  torch::Tensor t = torch::empty({4, 4});
+  auto a = t.accessor<float, 2>();
+  for (size_t i = 0; i < 4; ++i)
+    for (size_t j = 0; j < 4; ++j)
+      a[static_cast<int64_t>(i)][static_cast<int64_t>(j)] = static_cast<float>(m[i][j]);
+  return t;
+}
+
+
 absl::StatusOr<std::string> ReadFileBytes(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot read image file ", path));
@@ -162,6 +172,29 @@ absl::StatusOr<FrameInput> SceneDataset::LoadFrame(size_t scene, size_t frame,
   if (previous_pose != nullptr) input.cur_to_prev = CurrentToPrevious(*previous_pose, f.ego_pose);
   input.can_bus = CanBusVector(f.ego_pose, previous_pose, f.can);
   return input;
+}
+
+BatchInput StackFrames(const std::vector<FrameInput>& frames, const std::vector<torch::Tensor>& prev_bev,
+                 const ModelConfig& config) {
+  std::vector<torch::Tensor> images, ego2img, can, motion, prev;
+  std::vector<uint8_t> has_prev;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    images.push_back(frames[i].images);
+    ego2img.push_back(frames[i].ego2img);
+    can.push_back(torch::tensor(std::vector<float>(frames[i].can_bus.begin(), frames[i].can_bus.end())));
+    motion.push_back(Mat4Tensor(frames[i].cur_to_prev));
+    has_prev.push_back(prev_bev[i].defined() ? 1 : 0);
+    prev.push_back(prev_bev[i].defined() ? prev_bev[i]
+                                         : torch::zeros({config.bev_h * config.bev_w, config.embed_dims}));
+  }
+  BatchInput in;
+  in.images = torch::stack(images);
+  in.ego2img = torch::stack(ego2img);
+  in.can_bus = torch::stack(can);
+  in.cur_to_prev = torch::stack(motion);
+  in.prev_bev = torch::stack(prev);
+  in.has_prev = torch::tensor(has_prev).to(torch::kBool);
+  return in;
 }
 
 std::string SceneDataset::Describe(size_t scene, size_t frame) const {

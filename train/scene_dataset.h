@@ -32,6 +32,7 @@
 #include "absl/status/statusor.h"
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
+#include "model/mambabev.h"
 #include "server/core/frame_validator.h"
 #include "server/core/preprocessor.h"
 #include "tools/synth/rng.h"
@@ -91,6 +92,10 @@ class SceneDataset {
   // "DIR frame N" for messages.
   std::string Describe(size_t scene, size_t frame) const;
 
+  // Scenes in FindSceneDirs order, and the frames of each (samples or not).
+  size_t num_scenes() const { return scenes_.size(); }
+  size_t num_frames(size_t scene) const { return scenes_[scene].frames.size(); }
+
  private:
   SceneDataset(const ModelConfig& config, server::FrameValidator validator,
                server::Preprocessor preprocessor)
@@ -106,5 +111,9 @@ class SceneDataset {
   std::vector<PlanningTarget> planning_targets_;  // per sample
   DatasetCounts counts_;
 };
+
+// Frames with their previous BEV maps (undefined: none) as one batch for MambaBEV::forward.
+BatchInput StackFrames(const std::vector<FrameInput>& frames,
+                       const std::vector<torch::Tensor>& prev_bev, const ModelConfig& config);
 
 }  // namespace mambabev

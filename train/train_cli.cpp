@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <set>
 
 #include "absl/strings/match.h"
@@ -14,6 +15,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "model/core/config_json.h"
+#include "train/heldout_evaluation.h"
 #include "train/trainer.h"
 #include "train/training_log.h"
 
@@ -22,19 +24,22 @@ namespace {
 
 constexpr char kUsage[] =
     "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base[-e2e]|CONFIG.json]\n"
-    "         [--steps=1000] [--batch=1] [--lr=2e-4] [--seed=0] [--queue_length=3]\n"
-    "         [--warmup_iters=500] [--threads=0] [--checkpoint_every=500] [--log_every=10]\n"
-    "         [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
+    "         [--steps=1000] [--batch=1] [--lr=2e-4] [--backbone_lr_mult=0.1] [--seed=0]\n"
+    "         [--queue_length=3] [--warmup_iters=500] [--threads=0] [--checkpoint_every=500]\n"
+    "         [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
+    "         [--eval_scenes=DIR[,DIR...]] [--eval_every=0]\n"
     "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
-    "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/.\n"
+    "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/, and with\n"
+    "--eval_scenes OUT/eval.csv (held-out mAP, NDS and TP errors every --eval_every steps and at the end).\n"
     "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input error.\n";
 
 using Flags = std::map<std::string, std::string>;
 
 const std::set<std::string>& AllowedFlags() {
   static const auto* const kFlags = new std::set<std::string>{
-      "scenes", "out", "preset", "steps", "batch", "lr", "seed", "queue_length", "warmup_iters",
-      "threads", "checkpoint_every", "log_every", "max_skipped_steps", "resume"};
+      "scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed", "queue_length", "warmup_iters",
+      "threads", "checkpoint_every", "log_every", "max_skipped_steps", "resume", "eval_scenes",
+      "eval_every"};
   return *kFlags;
 }
 
@@ -86,6 +91,8 @@ struct RunFlags {
   int threads = 0;
   int64_t checkpoint_every = 500;
   int64_t log_every = 10;
+  std::vector<std::string> eval_scenes;  // empty: no evaluation
+  int64_t eval_every = 0;                // 0: only after the last step
 };
 
 absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
@@ -94,41 +101,70 @@ absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
   t.scene_paths = absl::StrSplit(flags.at("scenes"), ',', absl::SkipEmpty());
   run.out_dir = flags.at("out");
   if (flags.count("resume")) run.resume = flags.at("resume");
+  if (flags.count("eval_scenes"))
+    run.eval_scenes = absl::StrSplit(flags.at("eval_scenes"), ',', absl::SkipEmpty());
   absl::StatusOr<ModelConfig> model =
       ModelFromFlag(flags.count("preset") ? flags.at("preset") : "small");
   if (!model.ok()) return model.status();
   t.model = *model;
   for (absl::Status s :
        {ParseNumber(flags, "steps", &t.steps), ParseNumber(flags, "batch", &t.batch),
-        ParseNumber(flags, "lr", &t.optimizer.lr), ParseNumber(flags, "seed", &t.seed),
+        ParseNumber(flags, "lr", &t.optimizer.lr),
+        ParseNumber(flags, "backbone_lr_mult", &t.optimizer.backbone_lr_mult),
+        ParseNumber(flags, "seed", &t.seed),
         ParseNumber(flags, "queue_length", &t.queue_length),
         ParseNumber(flags, "warmup_iters", &t.schedule.warmup_iters),
         ParseNumber(flags, "max_skipped_steps", &t.max_skipped_steps),
         ParseNumber(flags, "threads", &run.threads),
         ParseNumber(flags, "checkpoint_every", &run.checkpoint_every),
-        ParseNumber(flags, "log_every", &run.log_every)}) {
+        ParseNumber(flags, "log_every", &run.log_every),
+        ParseNumber(flags, "eval_every", &run.eval_every)}) {
     if (!s.ok()) return s;
   }
   if (run.threads < 0)
     return absl::InvalidArgumentError(absl::StrCat("--threads must be >= 0; was ", run.threads));
   if (run.checkpoint_every < 0 || run.log_every <= 0)
     return absl::InvalidArgumentError("--checkpoint_every must be >= 0 and --log_every positive");
+  if (run.eval_every < 0)
+    return absl::InvalidArgumentError(absl::StrCat("--eval_every must be >= 0; was ", run.eval_every));
+  if (run.eval_every > 0 && run.eval_scenes.empty())
+    return absl::InvalidArgumentError("--eval_every needs --eval_scenes");
   if (std::string p = t.Problem(); !p.empty()) return absl::InvalidArgumentError(p);
   return run;
 }
+
+struct Evaluation {
+  std::unique_ptr<HeldOutEvaluator> evaluator;
+  std::optional<EvalCsv> csv;
+};
 
 std::string CheckpointDir(const std::string& out_dir, int64_t iteration) {
   return absl::StrFormat("%s/checkpoints/step-%08d", out_dir, iteration);
 }
 
+// Held-out evaluation of the current weights: a line on `out`, a row of eval.csv.
+absl::Status Evaluate(Trainer& trainer, Evaluation& evaluation, std::ostream& out, bool terminal) {
+  absl::StatusOr<HeldOutResult> result =
+      evaluation.evaluator->Evaluate(trainer.model(), trainer.iteration());
+  if (!result.ok()) return result.status();
+  out << (terminal ? "\n" : "") << EvaluationLine(*result) << "\n" << std::flush;
+  return evaluation.csv->Append(*result);
+}
+
 // Runs the steps; returns the exit code.
-int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, std::ostream& out,
-          std::ostream& err, bool terminal) {
+int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, Evaluation* evaluation,
+          std::ostream& out, std::ostream& err, bool terminal) {
   using Clock = std::chrono::steady_clock;
   const int64_t total = trainer.options().steps;
   const int64_t first = trainer.iteration();
   const auto start = Clock::now();
   while (!trainer.done()) {
+    if (evaluation != nullptr && run.eval_every > 0 && trainer.iteration() % run.eval_every == 0) {
+      if (absl::Status s = Evaluate(trainer, *evaluation, out, terminal); !s.ok()) {
+        err << "mambabev-train: " << s.message() << "\n";
+        return kTrainExitFailure;
+      }
+    }
     const auto step_start = Clock::now();
     absl::StatusOr<StepReport> report = trainer.Step();
     if (!report.ok()) {
@@ -165,6 +201,12 @@ int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, std::ostream& out
     }
   }
   if (terminal) out << "\n";
+  if (evaluation != nullptr) {
+    if (absl::Status s = Evaluate(trainer, *evaluation, out, /*terminal=*/false); !s.ok()) {
+      err << "mambabev-train: " << s.message() << "\n";
+      return kTrainExitFailure;
+    }
+  }
   return kTrainExitOk;
 }
 
@@ -216,7 +258,24 @@ int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::os
     err << "mambabev-train: " << csv.status().message() << "\n";
     return kTrainExitFailure;
   }
-  const int code = Train(**trainer, *run, *csv, out, err, terminal);
+  std::optional<Evaluation> evaluation;
+  if (!run->eval_scenes.empty()) {
+    absl::StatusOr<std::unique_ptr<HeldOutEvaluator>> evaluator =
+        HeldOutEvaluator::Open(run->eval_scenes, run->trainer.model);
+    if (!evaluator.ok()) {
+      err << "mambabev-train: " << evaluator.status().message() << "\n";
+      return kTrainExitBadInput;
+    }
+    absl::StatusOr<EvalCsv> eval_csv =
+        EvalCsv::Open(run->out_dir + "/eval.csv", (*trainer)->iteration());
+    if (!eval_csv.ok()) {
+      err << "mambabev-train: " << eval_csv.status().message() << "\n";
+      return kTrainExitFailure;
+    }
+    evaluation = Evaluation{*std::move(evaluator), *std::move(eval_csv)};
+  }
+  const int code = Train(**trainer, *run, *csv, evaluation ? &*evaluation : nullptr, out, err,
+                         terminal);
   if (!csv->points().empty()) {
     if (absl::Status s = WriteLossCurvePng(csv->points(), run->out_dir + "/loss_curve.png"); !s.ok()) {
       err << "mambabev-train: " << s.message() << "\n";

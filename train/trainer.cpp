@@ -18,39 +18,6 @@ uint64_t StreamSeed(uint64_t seed, uint64_t stream, int64_t index) {
   return DeriveSeed(DeriveSeed(seed, stream), static_cast<uint64_t>(index));
 }
 
-torch::Tensor Mat4Tensor(const Mat4& m) {
-  torch::Tensor t = torch::empty({4, 4});
-  auto a = t.accessor<float, 2>();
-  for (size_t i = 0; i < 4; ++i)
-    for (size_t j = 0; j < 4; ++j)
-      a[static_cast<int64_t>(i)][static_cast<int64_t>(j)] = static_cast<float>(m[i][j]);
-  return t;
-}
-
-// Frames with their previous BEV maps (undefined: none) as one batch.
-BatchInput Stack(const std::vector<FrameInput>& frames, const std::vector<torch::Tensor>& prev_bev,
-                 const ModelConfig& config) {
-  std::vector<torch::Tensor> images, ego2img, can, motion, prev;
-  std::vector<uint8_t> has_prev;
-  for (size_t i = 0; i < frames.size(); ++i) {
-    images.push_back(frames[i].images);
-    ego2img.push_back(frames[i].ego2img);
-    can.push_back(torch::tensor(std::vector<float>(frames[i].can_bus.begin(), frames[i].can_bus.end())));
-    motion.push_back(Mat4Tensor(frames[i].cur_to_prev));
-    has_prev.push_back(prev_bev[i].defined() ? 1 : 0);
-    prev.push_back(prev_bev[i].defined() ? prev_bev[i]
-                                         : torch::zeros({config.bev_h * config.bev_w, config.embed_dims}));
-  }
-  BatchInput in;
-  in.images = torch::stack(images);
-  in.ego2img = torch::stack(ego2img);
-  in.can_bus = torch::stack(can);
-  in.cur_to_prev = torch::stack(motion);
-  in.prev_bev = torch::stack(prev);
-  in.has_prev = torch::tensor(has_prev).to(torch::kBool);
-  return in;
-}
-
 std::string Positive(const char* field, int64_t value) {
   return value > 0 ? "" : absl::StrCat(field, " must be positive; was ", value);
 }
@@ -136,7 +103,7 @@ absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
   for (size_t k = 0; k + 1 < queue.size(); ++k) {
     MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input,
                                     dataset_->LoadFrame(sample.scene, queue[k], previous));
-    bev = model_->forward(Stack({input}, {bev}, options_.model)).bev[0];
+    bev = model_->forward(StackFrames({input}, {bev}, options_.model)).bev[0];
     previous = queue[k];
   }
   return bev;
@@ -172,7 +139,7 @@ absl::StatusOr<StepReport> Trainer::Step() {
   }
 
   model_->train();
-  const BatchInput input = Stack(current, prev_bev, options_.model);
+  const BatchInput input = StackFrames(current, prev_bev, options_.model);
   const BatchOutput out = model_->forward(input);
   const DetectionLoss loss =
       ComputeDetectionLoss(out.cls_logits, out.box_codes, targets, options_.loss);

@@ -9,6 +9,10 @@
 #include <fstream>
 #include <limits>
 #include <regex>
+#include <sstream>
+
+#include "train/heldout_evaluation.h"
+#include "train/train_cli.h"
 
 namespace mambabev {
 namespace {
@@ -185,6 +189,58 @@ TEST_F(TrainerTest, ResumedRunRepeatsTheUninterruptedRun) {
   const absl::Status mismatch = Make(other)->Resume(dir);
   EXPECT_EQ(mismatch.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_NE(mismatch.message().find("--seed=7"), std::string::npos) << mismatch;
+}
+
+TEST_F(TrainerTest, HeldOutEvaluationIsRepeatableAndChangesNoTrainingStep) {
+  const TrainerOptions o = Options("four");
+  const std::vector<double> whole = Losses(*Make(o), 4);
+  ASSERT_EQ(whole.size(), 4u);
+
+  absl::StatusOr<std::unique_ptr<HeldOutEvaluator>> evaluator =
+      HeldOutEvaluator::Open({(root_ / "one").string(), (root_ / "four").string()}, o.model);
+  ASSERT_TRUE(evaluator.ok()) << evaluator.status();
+  std::unique_ptr<Trainer> trainer = Make(o);
+  std::vector<double> losses = Losses(*trainer, 2);
+  absl::StatusOr<HeldOutResult> a = (*evaluator)->Evaluate(trainer->model(), trainer->iteration());
+  absl::StatusOr<HeldOutResult> b = (*evaluator)->Evaluate(trainer->model(), trainer->iteration());
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
+  EXPECT_EQ(a->step, 2);
+  EXPECT_EQ(a->score.frames, 5);
+  EXPECT_GT(a->score.gt_boxes, 0);
+  EXPECT_EQ(a->score.nd_score, b->score.nd_score);
+  EXPECT_EQ(a->score.tp_errors, b->score.tp_errors);
+  EXPECT_GE(a->score.mean_ap, 0.0);
+  EXPECT_LE(a->score.nd_score, 1.0);
+  for (double loss : Losses(*trainer, 2)) losses.push_back(loss);
+  EXPECT_EQ(losses, whole);  // bitwise: no weight, BatchNorm statistic or random draw changed
+}
+
+TEST_F(TrainerTest, CommandLineEvaluatesEveryNStepsAndAtTheEnd) {
+  const fs::path out = root_ / "cli_run";
+  std::ostringstream stdout_text, stderr_text;
+  const int code = RunTrainCli({"--scenes=" + (root_ / "one").string(), "--out=" + out.string(),
+                                "--steps=3", "--warmup_iters=0", "--queue_length=1",
+                                "--eval_scenes=" + (root_ / "four").string(), "--eval_every=2",
+                                "--backbone_lr_mult=1"},
+                               stdout_text, stderr_text, /*terminal=*/false);
+  ASSERT_EQ(code, kTrainExitOk) << stderr_text.str();
+  std::ifstream csv(out / "eval.csv");
+  std::vector<std::string> steps;
+  for (std::string line; std::getline(csv, line);) steps.push_back(line.substr(0, line.find(',')));
+  EXPECT_EQ(steps, (std::vector<std::string>{"step", "0", "2", "3"}));
+  EXPECT_TRUE(std::regex_search(stdout_text.str(),
+                                std::regex("eval step 3: mAP [0-9.]+ NDS [0-9.]+ \\(mATE [0-9.]+ "
+                                           "mASE [0-9.]+ mAOE [0-9.]+ mAVE [0-9.]+ mAAE [0-9.]+\\), "
+                                           "4 frames")))
+      << stdout_text.str();
+
+  std::ostringstream ignored, usage;
+  EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(), "--out=" + out.string(),
+                         "--eval_every=2"},
+                        ignored, usage, false),
+            kTrainExitBadInput);
+  EXPECT_NE(usage.str().find("--eval_every needs --eval_scenes"), std::string::npos) << usage.str();
 }
 
 TEST_F(TrainerTest, MissingImageStopsWithTheFileName) {

@@ -161,7 +161,7 @@ ResNetImpl::ResNetImpl(int64_t depth, std::vector<int64_t> out_stages)
   bn1 = register_module("bn1", torch::nn::BatchNorm2d(kStemChannels));
   int64_t in_channels = kStemChannels;
   std::vector<torch::nn::Sequential> layers;
-  for (int64_t stage = 0; stage < 4; ++stage) {
+  for (int64_t stage = 0; stage < out_stages_.back(); ++stage) {
     torch::nn::Sequential layer;
     const int64_t planes = kStemChannels << stage;
     for (int64_t b = 0; b < blocks[stage]; ++b) {
@@ -172,6 +172,7 @@ ResNetImpl::ResNetImpl(int64_t depth, std::vector<int64_t> out_stages)
     }
     layers.push_back(register_module("layer" + std::to_string(stage + 1), layer));
   }
+  layers.resize(4, torch::nn::Sequential(nullptr));
   layer1 = layers[0];
   layer2 = layers[1];
   layer3 = layers[2];
@@ -249,6 +250,11 @@ void ResNetImpl::ClearInferenceCache() {
   for (torch::nn::Sequential layer : Layers()) {
     for (size_t b = 0; b < layer->size(); ++b) layer->ptr<ResidualBlockImpl>(b)->ClearFolded();
   }
+}
+
+std::vector<torch::nn::Sequential> ResNetImpl::Layers() const {
+  const std::vector<torch::nn::Sequential> all = {layer1, layer2, layer3, layer4};
+  return {all.begin(), all.begin() + out_stages_.back()};
 }
 
 std::vector<int64_t> ResNetImpl::WeightsFingerprint() const {

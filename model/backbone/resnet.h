@@ -100,10 +100,13 @@ class ResNetImpl : public torch::nn::Module {
 
   torch::nn::Conv2d conv1{nullptr};
   torch::nn::BatchNorm2d bn1{nullptr};
+  // Stages after the last out_stage are not built (null): they would never run, and their
+  // parameters would only enlarge weight files (layer4 is 75% of ResNet-18's).
   torch::nn::Sequential layer1{nullptr}, layer2{nullptr}, layer3{nullptr}, layer4{nullptr};
 
  private:
-  std::vector<torch::nn::Sequential> Layers() const { return {layer1, layer2, layer3, layer4}; }
+  // The built stages, layer1 first.
+  std::vector<torch::nn::Sequential> Layers() const;
   std::vector<int64_t> WeightsFingerprint() const;
   std::vector<torch::Tensor> ForwardFolded(const torch::Tensor& x) const;
 

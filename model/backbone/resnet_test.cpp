@@ -245,6 +245,28 @@ TEST(ResNetTest, BuildsFromPresets) {
   EXPECT_EQ(ResNet(Preset("small"))->out_channels(), (std::vector<int64_t>{256}));
 }
 
+TEST(ResNetTest, BuildsOnlyTheStagesUpToTheLastOutStage) {
+  ResNet net(18, std::vector<int64_t>{2, 3});
+  EXPECT_TRUE(net->layer3);
+  EXPECT_FALSE(net->layer4);
+  for (const auto& item : net->named_parameters()) {
+    EXPECT_NE(item.key().rfind("layer4.", 0), 0u) << item.key();
+  }
+  // torchvision resnet18 without fc: 11,176,512 parameters; layer4 holds 8,393,728 of them.
+  int64_t count = 0;
+  for (const auto& p : net->parameters()) count += p.numel();
+  EXPECT_EQ(count, 11176512 - 8393728);
+  EXPECT_EQ(ResNet(18, std::vector<int64_t>{4})->parameters().size(), 60u);
+  torch::NoGradGuard no_grad;
+  net->eval();
+  const std::vector<torch::Tensor> out = net->forward(torch::randn({1, 3, 64, 96}));
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_EQ(out[1].sizes(), (std::vector<int64_t>{1, 256, 4, 6}));
+  EXPECT_GT(net->ConvFlops(64, 96), 0.0);
+  net->PrepareForInference();
+  EXPECT_EQ(net->forward(torch::randn({1, 3, 64, 96})).size(), 2u);
+}
+
 TEST(ResNetTest, InitialisationFollowsTorchvisionAndTheSeed) {
   torch::manual_seed(7);
   ResNet a(18, std::vector<int64_t>{4});

@@ -14,6 +14,7 @@
 #include "tools/eval/planning_eval.h"
 #include "tools/scene/scene_io.h"
 #include "tools/scene/status_macros.h"
+#include "tools/scene/subcommand_flags.h"
 
 namespace mambabev {
 namespace {
@@ -33,30 +34,8 @@ struct CliError {
   absl::Status status;
 };
 
-using Flags = std::map<std::string, std::string>;
+using Flags = SubcommandFlags;
 
-absl::StatusOr<Flags> ParseFlags(const std::vector<std::string>& args,
-                                 const std::set<std::string>& allowed) {
-  Flags flags;
-  for (size_t i = 1; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    const size_t eq = a.find('=');
-    if (a.rfind("--", 0) != 0 || eq == std::string::npos) {
-      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
-    }
-    const std::string key = a.substr(2, eq - 2);
-    if (!allowed.count(key)) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key, " for ", args[0]));
-    }
-    flags[key] = a.substr(eq + 1);
-  }
-  for (const char* required : {"scenes", "pred"}) {
-    if (flags[required].empty()) {
-      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
-    }
-  }
-  return flags;
-}
 
 absl::StatusOr<std::vector<Scene>> LoadScenes(const std::string& scenes_flag) {
   std::vector<std::string> paths = absl::StrSplit(scenes_flag, ',', absl::SkipEmpty());
@@ -222,7 +201,7 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
     err << "error: unknown command \"" << command << "\"\n" << kUsage;
     return kEvalExitBadInput;
   }
-  const absl::StatusOr<Flags> flags = ParseFlags(args, allowed);
+  const absl::StatusOr<Flags> flags = ParseSubcommandFlags(args, allowed, {"scenes", "pred"});
   if (!flags.ok()) {
     err << "error: " << flags.status().message() << "\n" << kUsage;
     return kEvalExitBadInput;

@@ -1,7 +1,5 @@
 #include "tools/scene_cli/nuscenes_cli.h"
 
-#include <map>
-#include <set>
 #include <utility>
 
 #include "absl/status/statusor.h"
@@ -10,6 +8,7 @@
 #include "absl/strings/str_split.h"
 #include "tools/scene/nuscenes_convert.h"
 #include "tools/scene/status_macros.h"
+#include "tools/scene/subcommand_flags.h"
 #include "tools/scene_cli/exit_codes.h"
 
 namespace mambabev {
@@ -31,27 +30,10 @@ struct NuScenesRequest {
 };
 
 absl::StatusOr<NuScenesRequest> ParseRequest(const std::vector<std::string>& args) {
-  static const std::set<std::string> kAllowed = {"dataroot", "version", "out", "scenes"};
-  std::map<std::string, std::string> flags;
-  for (size_t i = 1; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    const size_t eq = a.find('=');
-    if (a.rfind("--", 0) != 0 || eq == std::string::npos) {
-      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
-    }
-    const std::string key = a.substr(2, eq - 2);
-    if (!kAllowed.count(key)) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key, " for nuscenes"));
-    }
-    if (!flags.emplace(key, a.substr(eq + 1)).second) {
-      return absl::InvalidArgumentError(absl::StrCat("--", key, " given twice"));
-    }
-  }
-  for (const char* required : {"dataroot", "version", "out"}) {
-    if (!flags.count(required) || flags[required].empty()) {
-      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
-    }
-  }
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+      SubcommandFlags flags,
+      ParseSubcommandFlags(args, {"dataroot", "version", "out", "scenes"},
+                           {"dataroot", "version", "out"}));
   NuScenesRequest r;
   r.dataroot = flags["dataroot"];
   r.version = flags["version"];

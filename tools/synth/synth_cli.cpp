@@ -3,13 +3,13 @@
 #include <chrono>
 #include <filesystem>
 #include <map>
-#include <set>
 
 #include "absl/status/statusor.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "tools/scene/status_macros.h"
+#include "tools/scene/subcommand_flags.h"
 #include "tools/scene_cli/exit_codes.h"
 #include "tools/synth/synth_scene.h"
 
@@ -34,28 +34,11 @@ struct SynthRequest {
 
 absl::StatusOr<std::map<std::string, std::string>> ParseFlags(
     const std::vector<std::string>& args) {
-  static const std::set<std::string> kAllowed = {"out", "frames", "seed",   "scenes",
-                                                 "hz",  "width",  "height", "objects"};
-  std::map<std::string, std::string> flags;
-  for (size_t i = 1; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    const size_t eq = a.find('=');
-    if (a.rfind("--", 0) != 0 || eq == std::string::npos) {
-      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
-    }
-    const std::string key = a.substr(2, eq - 2);
-    if (!kAllowed.count(key)) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key, " for synth"));
-    }
-    if (!flags.emplace(key, a.substr(eq + 1)).second) {
-      return absl::InvalidArgumentError(absl::StrCat("--", key, " given twice"));
-    }
-  }
-  for (const char* required : {"out", "frames", "seed"}) {
-    if (!flags.count(required) || flags[required].empty()) {
-      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
-    }
-  }
+  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+      SubcommandFlags flags,
+      ParseSubcommandFlags(
+          args, {"out", "frames", "seed", "scenes", "hz", "width", "height", "objects"},
+          {"out", "frames", "seed"}));
   if (flags.count("width") != flags.count("height")) {
     return absl::InvalidArgumentError("--width and --height must be given together");
   }

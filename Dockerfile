@@ -96,6 +96,9 @@ RUN echo /opt/libtorch/lib > /etc/ld.so.conf.d/libtorch.conf
 FROM runtime-${LIBTORCH_VARIANT} AS runtime
 COPY --from=build /opt/libtorch/lib /opt/libtorch/lib
 COPY --from=build /src/build/bin/mambabev-server /usr/local/bin/mambabev-server
+# The built-in trained model, at the path compiled into the server (MAMBABEV_DEFAULT_MODEL_DIR):
+# without a model flag the server serves it.
+COPY --from=build /src/model/default /src/model/default
 # Fail the build when a shared library is missing. libcuda.so.1 belongs to the node's driver and
 # is mounted into the container when it runs on a GPU.
 RUN ldconfig \

@@ -1,7 +1,8 @@
 // build/bin/mambabev-server: serves MambaBEV over gRPC (proto/mambabev/v1/mambabev.proto).
 //
-// Starts listening at once (health NOT_SERVING), loads the model (a preset or JSON config, trained
-// weights or seeded random ones), turns SERVING, and runs until SIGTERM or SIGINT; then health
+// Starts listening at once (health NOT_SERVING), loads the model (the built-in trained model, a
+// trained model directory, or a preset or JSON config with trained or seeded random weights),
+// turns SERVING, and runs until SIGTERM or SIGINT; then health
 // NOT_SERVING, drain (every accepted frame answered), shut down within --shutdown_grace_ms, exit 0.
 #include <csignal>
 #include <cstdio>
@@ -25,7 +26,12 @@
 #include "server/metrics/prometheus_metrics.h"
 
 ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC address, HOST:PORT (port 0: any free port)");
-ABSL_FLAG(std::string, preset, "small", "model preset: tiny, base or small (ignored with --config)");
+ABSL_FLAG(std::string, model, "",
+          "trained model directory (config.json, model.safetensors); without --model, --preset, "
+          "--config and --weights: the built-in trained model");
+ABSL_FLAG(std::string, preset, "",
+          "model preset: tiny, base, small, or one with -e2e (ignored with --config; default "
+          "small when --config is not given but --weights is)");
 ABSL_FLAG(std::string, config, "", "model config JSON file (overrides --preset)");
 ABSL_FLAG(std::string, weights, "", "safetensors weights; empty: seeded random weights");
 ABSL_FLAG(uint64_t, seed, 0, "seed of the random weights when --weights is empty");
@@ -134,13 +140,28 @@ void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
                o.auth_tokens_file.empty() ? "off (tenant from metadata)" : "bearer tokens");
 }
 
-absl::Status LoadAndAttach(MambaBevServer& server) {
+// --model; else --preset / --config / --weights; else the built-in trained model.
+absl::StatusOr<ModelLoaderOptions> LoaderOptionsFromFlags() {
   ModelLoaderOptions loader;
+  loader.model_dir = absl::GetFlag(FLAGS_model);
   loader.preset = absl::GetFlag(FLAGS_preset);
   loader.config_path = absl::GetFlag(FLAGS_config);
   loader.weights_path = absl::GetFlag(FLAGS_weights);
   loader.seed = absl::GetFlag(FLAGS_seed);
-  absl::StatusOr<LoadedModel> loaded = LoadModel(loader);
+  const bool explicit_model =
+      !loader.preset.empty() || !loader.config_path.empty() || !loader.weights_path.empty();
+  if (!loader.model_dir.empty() && explicit_model) {
+    return absl::InvalidArgumentError("--model excludes --preset, --config and --weights");
+  }
+  if (loader.model_dir.empty() && !explicit_model) loader.model_dir = DefaultModelDir();
+  if (loader.preset.empty()) loader.preset = "small";
+  return loader;
+}
+
+absl::Status LoadAndAttach(MambaBevServer& server) {
+  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
+  if (!loader.ok()) return loader.status();
+  absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
   if (!loaded.ok()) return loaded.status();
   const ModelConfig config = loaded->config;
   const std::string identity = loaded->weights_identity;

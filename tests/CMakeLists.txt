@@ -47,6 +47,14 @@ target_compile_definitions(mambabev_e2e_scene_clients_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                            MAMBABEV_CLIENT_BINARY="$<TARGET_FILE:mambabev-client>"
                            MAMBABEV_LOADGEN_BINARY="$<TARGET_FILE:mambabev-loadgen>")
+# The built-in trained model through the server binary and the client binary, scored.
+mambabev_add_e2e_test(mambabev_e2e_default_model_test default_model_test.cpp)
+add_dependencies(mambabev_e2e_default_model_test mambabev-server mambabev-client)
+target_link_libraries(mambabev_e2e_default_model_test PRIVATE mambabev_synth mambabev_scene
+                      mambabev_eval mambabev_server_core)
+target_compile_definitions(mambabev_e2e_default_model_test PRIVATE
+                           MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
+                           MAMBABEV_CLIENT_BINARY="$<TARGET_FILE:mambabev-client>")
 # The server core under AddressSanitizer + UndefinedBehaviorSanitizer (clang, a nested build that
 # links this build's model library), then the wire-frame fuzzer for 60 s from real frames. Serial:
 # it builds with every core.

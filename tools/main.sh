@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Sets everything up and runs the main job on the built-in default: starts mambabev-server with
-# its default model (the small preset; seeded random weights until trained weights are given,
-# which the server says), renders a synthetic six-camera scene, streams it through the server
-# with `mambabev-client stream` (a line per frame; results, a nuScenes submission and pictures
-# under build/demo/run), prints the server's frame counters from /metrics, and stops the server
-# with SIGTERM (it drains and exits 0). Extra arguments go to the server.
+# its default model (model/default: the small preset trained on synthetic scenes), renders a
+# synthetic six-camera scene it never saw, streams it through the server with
+# `mambabev-client stream` (a line per frame; results, a nuScenes submission and pictures under
+# build/demo/run: the BEV plots draw detections orange over the ground truth green), scores the
+# detections against the scene's ground truth with `mambabev-eval detection`, prints the
+# server's frame counters from /metrics, and stops the server with SIGTERM (it drains and exits
+# 0). Extra arguments go to the server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
@@ -13,7 +15,8 @@ demo=build/demo
 port=50051
 metrics=9464
 rm -rf "$demo" && mkdir -p "$demo"
-build/bin/mambabev-scene synth --out="$demo/scene" --frames=8 --seed=1 --width=448 --height=252
+# Seed 101: a held-out scene of docs/results.md (the default model trained on seed 1's scenes).
+build/bin/mambabev-scene synth --out="$demo/scene" --frames=20 --seed=101 --width=448 --height=252
 
 build/bin/mambabev-server --listen="127.0.0.1:$port" --metrics_listen="127.0.0.1:$metrics" "$@" \
   2> >(tee "$demo/server.log" >&2) &
@@ -28,6 +31,9 @@ done
 
 build/bin/mambabev-client stream --server="127.0.0.1:$port" --scene="$demo/scene" \
   --out="$demo/run" --video
+echo "== detections against the scene's ground truth"
+build/bin/mambabev-eval detection --scenes="$demo/scene" --pred="$demo/run/submission.json" |
+  grep -E '^(mAP|NDS|mATE|mASE|mAOE|mAVE|mAAE):'
 echo "== server metrics"
 curl -s "http://127.0.0.1:$metrics/metrics" |
   grep -E '^mambabev_(frames_total\{code="OK"\}|frame_latency_seconds_(sum|count)|batch_size_sum|sessions_active) '

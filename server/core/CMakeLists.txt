@@ -15,6 +15,15 @@ target_link_libraries(mambabev_server_core
 target_include_directories(mambabev_server_core PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_server_core PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev_server_core PRIVATE <torch/torch.h>)
+# The built-in trained model (model/default/README.md): what the server loads when no model flag
+# is given. The container image copies the directory to the same path.
+set(MAMBABEV_DEFAULT_MODEL_DIR "${PROJECT_SOURCE_DIR}/model/default" CACHE PATH
+    "directory of the built-in trained model (config.json, model.safetensors)")
+# Only model_loader.cpp sees the path, outside the precompiled header (which the unit tests reuse
+# and which a definition would invalidate for them).
+set_source_files_properties(model_loader.cpp PROPERTIES
+  COMPILE_DEFINITIONS "MAMBABEV_DEFAULT_MODEL_DIR=\"${MAMBABEV_DEFAULT_MODEL_DIR}\""
+  SKIP_PRECOMPILE_HEADERS ON)
 
 mambabev_add_unit_tests(mambabev_server_core ${CMAKE_CURRENT_SOURCE_DIR})
 # Tests encode images themselves.

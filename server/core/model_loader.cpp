@@ -30,7 +30,14 @@ absl::StatusOr<ModelConfig> LoadConfig(const ModelLoaderOptions& options) {
 
 }  // namespace
 
-absl::StatusOr<LoadedModel> LoadModel(const ModelLoaderOptions& options) {
+std::string DefaultModelDir() { return MAMBABEV_DEFAULT_MODEL_DIR; }
+
+absl::StatusOr<LoadedModel> LoadModel(const ModelLoaderOptions& requested) {
+  ModelLoaderOptions options = requested;
+  if (!options.model_dir.empty()) {
+    options.config_path = options.model_dir + "/config.json";
+    options.weights_path = options.model_dir + "/model.safetensors";
+  }
   absl::StatusOr<ModelConfig> config = LoadConfig(options);
   if (!config.ok()) return config.status();
   if (!options.weights_path.empty() && !Readable(options.weights_path)) {

@@ -1,6 +1,7 @@
-// Builds the served MambaBEV: a preset or a JSON config (model/core/config_json.h), then either
-// strictly loaded safetensors weights or seeded random initialisation. The result is in eval mode
-// with inference caches prepared.
+// Builds the served MambaBEV: a model directory (a trained model: its config.json and
+// model.safetensors, as mambabev-train's checkpoints hold them), or a preset or JSON config
+// (model/core/config_json.h) with either strictly loaded safetensors weights or seeded random
+// initialisation. The result is in eval mode with inference caches prepared.
 //
 // Threading: LoadModel may be called from any thread; the returned network belongs to the caller
 // (one thread at a time, see model/mambabev.h).
@@ -14,7 +15,14 @@
 
 namespace mambabev::server {
 
+// The built-in trained model's directory (model/default in the source tree; the CMake cache
+// variable MAMBABEV_DEFAULT_MODEL_DIR).
+std::string DefaultModelDir();
+
 struct ModelLoaderOptions {
+  // A model directory holding config.json and model.safetensors; when set, config_path and
+  // weights_path are that directory's files and preset is ignored.
+  std::string model_dir;
   // A built-in preset name (PresetNames()); used when config_path is empty.
   std::string preset = "small";
   // A JSON config file; takes precedence over preset.

@@ -49,6 +49,22 @@ TEST(ModelLoaderTest, BadPresetConfigAndWeightsAreReportedWithTheRightCode) {
 
 // The real small preset end to end through the batcher: random weights saved and reloaded
 // (identity = the file's SHA-256), two frames of one session, the second with history.
+TEST(ModelLoaderTest, ModelDirectoryLoadsItsConfigAndWeights) {
+  // The built-in trained model (model/default): its config and strictly loaded weights.
+  ModelLoaderOptions o;
+  o.model_dir = DefaultModelDir();
+  o.preset = "tiny";  // ignored with a model directory
+  absl::StatusOr<LoadedModel> loaded = LoadModel(o);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(loaded->config.name, "small");
+  EXPECT_EQ(loaded->weights_identity, FileSha256(DefaultModelDir() + "/model.safetensors"));
+
+  o.model_dir = TempPath("no_model");
+  const absl::Status missing = LoadModel(o).status();
+  EXPECT_EQ(missing.code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(missing.message(), "config file " + o.model_dir + "/config.json cannot be read");
+}
+
 TEST(ModelLoaderTest, SmallPresetServesFramesThroughTheBatcher) {
   ModelLoaderOptions o;
   o.seed = 7;

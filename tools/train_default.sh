@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Reproduces the built-in default model (model/default) and the experiments of docs/results.md:
+# renders the training and held-out synthetic scenes, trains the small preset (1 LibTorch thread:
+# the run is deterministic for a given build, machine and thread count), evaluates the held-out
+# scenes every 1000 steps, and trains each ablation the same way.
+#
+#   tools/train_default.sh [OUT=build/train] [RUN...]
+#
+# RUN: default (the model/default run), no_temporal, one_direction, concat; none: all four.
+# Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/}. The default
+# run's last checkpoint (config.json, model.safetensors) is what model/default holds.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-build/train}
+shift || true
+runs=("$@")
+[ ${#runs[@]} -gt 0 ] || runs=(default no_temporal one_direction concat)
+
+cmake --build build --target mambabev-scene mambabev-train >/dev/null
+bin=build/bin
+mkdir -p "$out/configs"
+[ -d "$out/data/train" ] ||
+  $bin/mambabev-scene synth --out="$out/data/train" --scenes=32 --frames=40 --seed=1 --width=224 --height=126
+[ -d "$out/data/heldout" ] ||
+  $bin/mambabev-scene synth --out="$out/data/heldout" --scenes=4 --frames=20 --seed=101 --width=224 --height=126
+
+# The ablations: the small preset with one switch changed.
+echo '{"preset": "small"}' > "$out/configs/default.json"
+echo '{"preset": "small", "temporal_fusion": false}' > "$out/configs/no_temporal.json"
+echo '{"preset": "small", "scan_directions": 1}' > "$out/configs/one_direction.json"
+echo '{"preset": "small", "fusion": "concat"}' > "$out/configs/concat.json"
+
+for run in "${runs[@]}"; do
+  [ -f "$out/configs/$run.json" ] || { echo "train_default: unknown run $run" >&2; exit 2; }
+  $bin/mambabev-train --scenes="$out/data/train" --out="$out/runs/$run" --preset="$out/configs/$run.json" \
+    --steps=4200 --warmup_iters=100 --lr=1e-3 --backbone_lr_mult=1 --seed=1 --threads=1 \
+    --checkpoint_every=1000 --log_every=100 --eval_scenes="$out/data/heldout" --eval_every=1000
+done

@@ -33,6 +33,9 @@ target_link_libraries(model_prebuilt INTERFACE ${TORCH_LIBRARIES} OpenMP::OpenMP
 file(GLOB core_sources ${root}/server/core/*.cpp)
 list(FILTER core_sources EXCLUDE REGEX "(_test|_bench)\\.cpp$")
 add_library(core_sanitized STATIC ${core_sources})
+# As server/core/CMakeLists.txt defines it for the one file that reads it.
+set_source_files_properties(${root}/server/core/model_loader.cpp PROPERTIES
+  COMPILE_DEFINITIONS "MAMBABEV_DEFAULT_MODEL_DIR=\"${root}/model/default\"")
 target_include_directories(core_sanitized PUBLIC ${root} ${OpenCV_INCLUDE_DIRS} ${TORCH_INCLUDE_DIRS})
 # Coverage for the fuzzer's guidance (the runtime is linked into the fuzzer only).
 target_compile_options(core_sanitized PUBLIC ${sanitize} -fsanitize=fuzzer-no-link)

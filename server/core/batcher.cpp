@@ -179,7 +179,10 @@ void Batcher::MarkReadyLocked(const SessionState* session) {
 bool Batcher::HasWorkOrStop() const { return !ready_.empty() || (stop_ && unfinished_ == 0); }
 
 bool Batcher::BatchFullOrDraining() const {
-  return static_cast<int>(ready_.size()) >= options_.max_batch_size || draining_;
+  // A session contributes at most one frame to a batch, so once every live session has a ready
+  // frame no other frame can join: waiting longer would only add latency.
+  const int can_join = std::min(options_.max_batch_size, std::max(1, sessions_->live_sessions()));
+  return static_cast<int>(ready_.size()) >= can_join || draining_;
 }
 
 bool Batcher::AllFinished() const { return unfinished_ == 0; }

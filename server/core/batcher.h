@@ -22,7 +22,8 @@
 // never two in one batch; later frames wait in the session's own queue. `done` callbacks of one
 // session are called in admission order, one after another. The worker gathers ready frames
 // (preprocessed, at the head of their session's queue, session idle) across sessions, oldest
-// first, until max_batch_size or max_queue_delay_us after the earliest became ready. After the
+// first, until max_batch_size, or a frame of every live session (no other frame can join), or
+// max_queue_delay_us after the earliest became ready. After the
 // model call it commits each session's new state (SessionStore::CommitStep), then calls the
 // callbacks without holding any lock.
 //
@@ -69,7 +70,8 @@ struct BatcherOptions {
   // Most frames in one model call. Larger batches raise throughput and each frame's latency.
   // Must be positive.
   int max_batch_size = 4;
-  // How long the worker waits, after the earliest ready frame, for the batch to fill (us).
+  // How long the worker waits, after the earliest ready frame, for the batch to fill (us); it
+  // never waits once every live session has a frame in the batch (a lone stream runs at once).
   // 0: run whatever is ready at once. Ignored while draining. Must be non-negative.
   int64_t max_queue_delay_us = 2000;
   // Most frames admitted and not yet taken into a batch (being decoded or waiting), over all

@@ -34,6 +34,12 @@ class ResultLog {
     auto done = [this, n]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return entries_.size() >= n; };
     mu_.Await(absl::Condition(&done));
   }
+  // Whether n callbacks arrived within `timeout`.
+  bool WaitFor(size_t n, absl::Duration timeout) {
+    absl::MutexLock lock(&mu_);
+    auto done = [this, n]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return entries_.size() >= n; };
+    return mu_.AwaitWithTimeout(absl::Condition(&done), timeout);
+  }
   std::vector<Entry> entries() const {
     absl::MutexLock lock(&mu_);
     return entries_;
@@ -205,6 +211,22 @@ TEST_F(BatcherTest, FillsBatchesUpToMaxBatchSizeOldestFirst) {
   }
 }
 
+// With a queue delay of an hour, a batch runs only when no other live session could add a frame.
+TEST_F(BatcherTest, ABatchRunsAtOnceWhenEveryLiveSessionHasAFrameInIt) {
+  Make(Options(4, int64_t{3600} * 1'000'000));
+  ASSERT_TRUE(Submit(TestFrame("s0", 1, true)).ok());
+  ASSERT_TRUE(log_.WaitFor(1, absl::Seconds(60))) << "a lone session waited for the queue delay";
+  ASSERT_TRUE(Submit(TestFrame("s1", 1, true)).ok());  // s0 is live: s1's frame waits for it
+  observer_.WaitForPreprocessed(2);
+  EXPECT_FALSE(log_.WaitFor(2, absl::Milliseconds(200)));
+  ASSERT_TRUE(Submit(TestFrame("s0", 2, false)).ok());  // both live sessions: run now
+  ASSERT_TRUE(log_.WaitFor(3, absl::Seconds(60)));
+  const auto batches = model_->batches();
+  ASSERT_EQ(batches.size(), 2u);
+  EXPECT_EQ(batches[0], (FakeModel::BatchRecord{{"s0", 0}}));
+  EXPECT_EQ(batches[1], (FakeModel::BatchRecord{{"s1", 0}, {"s0", 1}}));
+}
+
 TEST_F(BatcherTest, QueueBoundsRefuseWithResourceExhaustedAndLoseNoAcceptedFrame) {
   Make(Options(1, 0, /*max_queued=*/3, /*per_session=*/2));
   model_->Block();
@@ -358,14 +380,18 @@ TEST_F(BatcherTest, DrainDeliversEveryAcceptedFrameThenRefuses) {
 }
 
 TEST_F(BatcherTest, DrainPastItsDeadlineFailsFramesThatHaveNotStarted) {
-  Make(Options(4, 60'000'000));  // the worker waits for a full batch
-  ASSERT_TRUE(Submit(TestFrame("a", 1, true)).ok());
-  observer_.WaitForPreprocessed(1);
+  Make(Options(4, 60'000'000));
+  ASSERT_TRUE(Submit(TestFrame("b", 1, true)).ok());
+  log_.WaitFor(1);
+  ASSERT_TRUE(Submit(TestFrame("a", 1, true)).ok());  // waits for b's next frame to join it
+  observer_.WaitForPreprocessed(2);
   EXPECT_FALSE(batcher_->Drain(absl::InfinitePast()));
-  ASSERT_EQ(log_.entries().size(), 1u);
-  EXPECT_EQ(log_.entries()[0].result.status().code(), absl::StatusCode::kUnavailable);
+  const auto entries = log_.entries();
+  ASSERT_EQ(entries.size(), 2u);
+  EXPECT_EQ(entries[1].session, "a");
+  EXPECT_EQ(entries[1].result.status().code(), absl::StatusCode::kUnavailable);
   EXPECT_EQ(store_->Describe("", "a")->queued_frames, 0);
-  EXPECT_TRUE(model_->batches().empty());
+  EXPECT_EQ(model_->batches(), (std::vector<FakeModel::BatchRecord>{{{"b", 0}}}));
 }
 
 TEST_F(BatcherTest, UndecodableImageFailsThroughItsCallbackInOrderAndLeavesTheStateAlone) {

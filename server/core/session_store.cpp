@@ -122,8 +122,7 @@ absl::StatusOr<SessionHandle> SessionStore::Admit(const FrameRequest& frame, int
     it = sessions_.emplace(key, std::move(session)).first;
     ++counters_.sessions_created;
     observer_->OnSessionStarted();
-    observer_->OnSessionCount(static_cast<int>(sessions_.size()),
-                              static_cast<int64_t>(sessions_.size()) * options_.state_bytes_per_session());
+    SessionCountChangedLocked();
   } else {
     SessionState& s = *it->second;
     if (!frame.start_of_scene && s.last_admitted_timestamp_us.has_value() &&
@@ -251,6 +250,12 @@ void SessionStore::AbortStep(const SessionHandle& session) {
   }
 }
 
+void SessionStore::SessionCountChangedLocked() {
+  const int count = static_cast<int>(sessions_.size());
+  live_sessions_.store(count, std::memory_order_relaxed);
+  observer_->OnSessionCount(count, int64_t{count} * options_.state_bytes_per_session());
+}
+
 void SessionStore::EndLocked(const Key& key, SessionEndReason reason) {
   auto it = sessions_.find(key);
   const SessionState& ended = *it->second;
@@ -259,8 +264,7 @@ void SessionStore::EndLocked(const Key& key, SessionEndReason reason) {
   it->second->bev = at::Tensor();  // free the map now, even if queued frames hold the handle
   sessions_.erase(it);
   ++counters_.sessions_ended[reason];
-  observer_->OnSessionCount(static_cast<int>(sessions_.size()),
-                            static_cast<int64_t>(sessions_.size()) * options_.state_bytes_per_session());
+  SessionCountChangedLocked();
 }
 
 SessionInfo SessionStore::InfoLocked(const SessionState& s, absl::Time now) const {

@@ -38,6 +38,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -168,6 +169,9 @@ class SessionStore {
   // Ends every session idle longer than idle_ttl_us (by the clock); returns how many.
   int ReapIdle();
   SessionCounters counters() const;
+  // Sessions alive now, without a lock (the batcher reads it while holding its own): it may lag
+  // a start or end that another thread is making.
+  int live_sessions() const { return live_sessions_.load(std::memory_order_relaxed); }
   const SessionStoreOptions& options() const { return options_; }
 
  private:
@@ -179,6 +183,8 @@ class SessionStore {
   double RateTokensLocked(const SessionState& s, absl::Time now) const
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void EndLocked(const Key& key, SessionEndReason reason) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Publishes sessions_.size() to live_sessions_ and the observer.
+  void SessionCountChangedLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   int ReapIdleLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   SessionInfo InfoLocked(const SessionState& s, absl::Time now) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   void ReaperLoop();
@@ -192,6 +198,7 @@ class SessionStore {
   std::map<Key, SessionHandle> sessions_ ABSL_GUARDED_BY(mu_);
   SessionCounters counters_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::atomic<int> live_sessions_{0};  // sessions_.size(), written under mu_
   std::thread reaper_;
 };
 

@@ -3,15 +3,19 @@
 // Bare: the small preset's network in a loop (MambaBevInferenceModel::Run on ready inputs, with
 // history) at batch sizes 1, 2, 4: the median time per call and frames/s.
 // Server: an in-process MambaBevServer on 127.0.0.1 over the same network (same seed), and N
-// sessions (--sessions) each streaming --frames synthetic frames closed loop (send, wait for the
-// result, send the next) over gRPC: throughput, client latency percentiles, mean batch size, the
-// server's own time per frame (its total minus inference), and the ratios to the bare loop:
-// throughput / bare throughput at the batch size the server reached, and at one session the
-// latency added over a bare batch of one.
+// sessions (--sessions) each streaming --frames synthetic frames over gRPC with K frames in
+// flight (--in_flight; K = 1 is closed loop: send, wait for the result, send the next; K = 2 is a
+// camera stream that sends the next frame while the previous one runs): throughput, client
+// latency percentiles, mean batch size, the server's inference time and its own time per frame
+// (its total minus inference), and the ratios to the bare loop: throughput / bare throughput at
+// the batch size the server reached, and at one session the latency added over a bare batch of
+// one.
 // Prints one JSON object per line. Frames carry raw RGB at the model's content size, so image
-// decoding (measured by mambabev-bench-preprocess) is not part of the comparison.
+// decoding (measured by mambabev-bench-preprocess) is not part of the comparison; every frame is
+// made before its session's timed part starts, so making them is not either.
 #include <algorithm>
 #include <cstdio>
+#include <deque>
 #include <memory>
 #include <string>
 #include <thread>
@@ -35,6 +39,8 @@
 
 ABSL_FLAG(std::string, preset, "small", "model preset");
 ABSL_FLAG(std::string, sessions, "1,2,4,8", "concurrent sessions to measure, comma-separated");
+ABSL_FLAG(std::string, in_flight, "1,2",
+          "frames each session keeps in flight, comma-separated (1: closed loop)");
 ABSL_FLAG(int, frames, 16, "frames per session per measurement (after one warm-up frame)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(int, max_batch_size, 4, "the server's max_batch_size; bare batches 1..this (powers of 2)");
@@ -105,39 +111,101 @@ std::vector<std::pair<int, double>> BareLoop(server::InferenceModel& model, cons
 
 struct SessionRun {
   std::vector<double> latency_ms;
+  std::vector<double> inference_ms;        // per frame, the server's model call
   std::vector<double> server_overhead_ms;  // total - inference, per frame
   int64_t batch_sum = 0;
   int errors = 0;
 };
 
-// One session closed loop: frame 0 warms up, then (once every session is warm: `warm`) `frames`
-// timed frames.
+// One session: frame 0 warms up, then (once every session is warm: `warm`) `frames` timed frames
+// with up to `in_flight` sent and not yet answered.
 void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
-                const std::string& session, int frames, absl::Barrier* warm, SessionRun* out) {
+                const std::string& session, int frames, int in_flight, absl::Barrier* warm,
+                SessionRun* out) {
+  std::deque<v1::Frame> unsent;
+  for (int i = 1; i <= frames; ++i) unsent.push_back(Frame(info, session, i));
   client::SceneStream stream(client, session);
   v1::FrameResult r;
   const bool warmed = stream.Send(Frame(info, session, 0)) && stream.Read(&r);
   if (warm->Block()) delete warm;  // the last to arrive deletes it
-  for (int i = 1; warmed && i <= frames; ++i) {
-    v1::Frame frame = Frame(info, session, i);
-    const absl::Time sent = absl::Now();
-    if (!stream.Send(std::move(frame)) || !stream.Read(&r)) {
-      ++out->errors;
-      break;
-    }
+  std::deque<absl::Time> sent;     // send times of the unanswered frames, oldest first
+  auto send_next = [&] {
+    sent.push_back(absl::Now());
+    const bool ok = stream.Send(std::move(unsent.front()));
+    unsent.pop_front();
+    return ok;
+  };
+  bool ok = warmed;
+  while (ok && !unsent.empty() && static_cast<int>(sent.size()) < in_flight) ok = send_next();
+  while (ok && !sent.empty()) {
+    if (!stream.Read(&r)) break;
+    const absl::Time received = absl::Now();
+    const absl::Time sent_at = sent.front();
+    sent.pop_front();
+    if (!unsent.empty()) ok = send_next();
     if (r.status().code() != 0) {
       ++out->errors;
       continue;
     }
-    out->latency_ms.push_back(absl::ToDoubleMilliseconds(absl::Now() - sent));
+    out->latency_ms.push_back(absl::ToDoubleMilliseconds(received - sent_at));
+    out->inference_ms.push_back(static_cast<double>(r.timings().inference_us()) / 1000.0);
     out->server_overhead_ms.push_back(
         static_cast<double>(r.timings().total_us() - r.timings().inference_us()) / 1000.0);
     out->batch_sum += r.batch_size();
   }
+  if (!ok || !sent.empty()) ++out->errors;
   stream.CloseSend();
   while (stream.Read(&r)) {
   }
   if (!stream.Finish().ok()) ++out->errors;
+  if (!client->EndSession(session).ok()) ++out->errors;  // as a finished scene does
+}
+
+// Runs `sessions` concurrent sessions and prints their record.
+template <typename BareFps>
+void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
+                   const std::string& preset, int sessions, int in_flight, int round,
+                   const BareFps& bare_fps_at, double bare_batch1_ms) {
+  const int frames = absl::GetFlag(FLAGS_frames);
+  std::vector<SessionRun> runs(sessions);
+  std::vector<std::thread> threads;
+  auto* warm = new absl::Barrier(sessions + 1);  // deleted by the last Block()
+  for (int s = 0; s < sessions; ++s) {
+    threads.emplace_back(RunSession, client, info, absl::StrFormat("bench-%d-%d", round, s), frames,
+                         in_flight, warm, &runs[s]);
+  }
+  if (warm->Block()) delete warm;
+  const absl::Time start = absl::Now();
+  for (std::thread& t : threads) t.join();
+  const double wall_s = absl::ToDoubleSeconds(absl::Now() - start);
+  std::vector<double> latency, inference, overhead;
+  int64_t batch_sum = 0;
+  int errors = 0;
+  for (const SessionRun& r : runs) {
+    latency.insert(latency.end(), r.latency_ms.begin(), r.latency_ms.end());
+    inference.insert(inference.end(), r.inference_ms.begin(), r.inference_ms.end());
+    overhead.insert(overhead.end(), r.server_overhead_ms.begin(), r.server_overhead_ms.end());
+    batch_sum += r.batch_sum;
+    errors += r.errors;
+  }
+  const double fps = static_cast<double>(latency.size()) / wall_s;
+  const double mean_batch = latency.empty() ? 0.0 : static_cast<double>(batch_sum) / latency.size();
+  const double bare_fps = bare_fps_at(std::max(1.0, mean_batch));
+  std::printf("{\"bench\": \"server\", \"preset\": \"%s\", \"sessions\": %d, \"in_flight\": %d, "
+              "\"frames\": %zu, \"errors\": %d, \"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, "
+              "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"inference_p50_ms\": %.2f, "
+              "\"server_overhead_p50_ms\": %.2f, \"bare_fps_at_mean_batch\": %.2f, "
+              "\"throughput_ratio\": %.3f",
+              preset.c_str(), sessions, in_flight, latency.size(), errors, fps,
+              Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
+              mean_batch, Percentile(inference, 0.5), Percentile(overhead, 0.5), bare_fps,
+              fps / bare_fps);
+  if (sessions == 1 && in_flight == 1) {
+    std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare_batch1_ms,
+                100.0 * (Percentile(latency, 0.5) - bare_batch1_ms) / bare_batch1_ms);
+  }
+  std::printf("}\n");
+  std::fflush(stdout);
 }
 
 int Run() {
@@ -174,47 +242,13 @@ int Run() {
 
   int round = 0;
   const std::vector<std::string> counts = absl::StrSplit(absl::GetFlag(FLAGS_sessions), ',');
-  for (const std::string& text : counts) {
-    const int sessions = std::stoi(text);
-    const int frames = absl::GetFlag(FLAGS_frames);
-    std::vector<SessionRun> runs(sessions);
-    std::vector<std::thread> threads;
-    auto* warm = new absl::Barrier(sessions + 1);  // deleted by the last Block()
-    for (int s = 0; s < sessions; ++s) {
-      threads.emplace_back(RunSession, client.get(), info,
-                           absl::StrFormat("bench-%d-%d", round, s), frames, warm, &runs[s]);
+  const std::vector<std::string> windows = absl::StrSplit(absl::GetFlag(FLAGS_in_flight), ',');
+  for (const std::string& window : windows) {
+    const int in_flight = std::stoi(window);
+    for (const std::string& text : counts) {
+      MeasureServer(client.get(), info, config.name, std::stoi(text), in_flight, round++,
+                    bare_fps_at, bare_ms.front().second);
     }
-    if (warm->Block()) delete warm;
-    const absl::Time start = absl::Now();
-    for (std::thread& t : threads) t.join();
-    const double wall_s = absl::ToDoubleSeconds(absl::Now() - start);
-    ++round;
-    std::vector<double> latency, overhead;
-    int64_t batch_sum = 0;
-    int errors = 0;
-    for (const SessionRun& r : runs) {
-      latency.insert(latency.end(), r.latency_ms.begin(), r.latency_ms.end());
-      overhead.insert(overhead.end(), r.server_overhead_ms.begin(), r.server_overhead_ms.end());
-      batch_sum += r.batch_sum;
-      errors += r.errors;
-    }
-    const double fps = static_cast<double>(latency.size()) / wall_s;
-    const double mean_batch = latency.empty() ? 0.0 : static_cast<double>(batch_sum) / latency.size();
-    const double bare_fps = bare_fps_at(std::max(1.0, mean_batch));
-    std::printf("{\"bench\": \"server\", \"preset\": \"%s\", \"sessions\": %d, \"frames\": %zu, "
-                "\"errors\": %d, \"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, \"p99_ms\": %.1f, "
-                "\"mean_batch\": %.2f, \"server_overhead_p50_ms\": %.2f, "
-                "\"bare_fps_at_mean_batch\": %.2f, \"throughput_ratio\": %.3f",
-                config.name.c_str(), sessions, latency.size(), errors, fps,
-                Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
-                mean_batch, Percentile(overhead, 0.5), bare_fps, fps / bare_fps);
-    if (sessions == 1) {
-      const double bare1 = bare_ms.front().second;
-      std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare1,
-                  100.0 * (Percentile(latency, 0.5) - bare1) / bare1);
-    }
-    std::printf("}\n");
-    std::fflush(stdout);
   }
   server->Shutdown(absl::Now() + absl::Seconds(5));
   return 0;

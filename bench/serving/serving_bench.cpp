@@ -109,13 +109,26 @@ std::vector<std::pair<int, double>> BareLoop(server::InferenceModel& model, cons
   return ms_by_batch;
 }
 
+// One answered frame, ms.
+struct FrameSample {
+  double latency = 0;     // client: sent -> result read
+  double queue = 0;       // server: admitted -> picked into a batch, less preprocessing
+  double preprocess = 0;  // server: normalising the raw images
+  double inference = 0;   // server: the model call of its batch
+  double overhead = 0;    // server: total - inference
+  int batch_size = 0;
+};
+
 struct SessionRun {
-  std::vector<double> latency_ms;
-  std::vector<double> inference_ms;        // per frame, the server's model call
-  std::vector<double> server_overhead_ms;  // total - inference, per frame
-  int64_t batch_sum = 0;
+  std::vector<FrameSample> frames;
   int errors = 0;
 };
+
+double Median(const std::vector<FrameSample>& frames, double FrameSample::*field) {
+  std::vector<double> values;
+  for (const FrameSample& f : frames) values.push_back(f.*field);
+  return Percentile(std::move(values), 0.5);
+}
 
 // One session: frame 0 warms up, then (once every session is warm: `warm`) `frames` timed frames
 // with up to `in_flight` sent and not yet answered.
@@ -147,11 +160,10 @@ void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
       ++out->errors;
       continue;
     }
-    out->latency_ms.push_back(absl::ToDoubleMilliseconds(received - sent_at));
-    out->inference_ms.push_back(static_cast<double>(r.timings().inference_us()) / 1000.0);
-    out->server_overhead_ms.push_back(
-        static_cast<double>(r.timings().total_us() - r.timings().inference_us()) / 1000.0);
-    out->batch_sum += r.batch_size();
+    const v1::StageTimings& t = r.timings();
+    out->frames.push_back({absl::ToDoubleMilliseconds(received - sent_at), t.queue_us() / 1e3,
+                           t.preprocess_us() / 1e3, t.inference_us() / 1e3,
+                           (t.total_us() - t.inference_us()) / 1e3, r.batch_size()});
   }
   if (!ok || !sent.empty()) ++out->errors;
   stream.CloseSend();
@@ -166,40 +178,43 @@ template <typename BareFps>
 void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
                    const std::string& preset, int sessions, int in_flight, int round,
                    const BareFps& bare_fps_at, double bare_batch1_ms) {
-  const int frames = absl::GetFlag(FLAGS_frames);
   std::vector<SessionRun> runs(sessions);
   std::vector<std::thread> threads;
   auto* warm = new absl::Barrier(sessions + 1);  // deleted by the last Block()
   for (int s = 0; s < sessions; ++s) {
-    threads.emplace_back(RunSession, client, info, absl::StrFormat("bench-%d-%d", round, s), frames,
-                         in_flight, warm, &runs[s]);
+    threads.emplace_back(RunSession, client, info, absl::StrFormat("bench-%d-%d", round, s),
+                         absl::GetFlag(FLAGS_frames), in_flight, warm, &runs[s]);
   }
   if (warm->Block()) delete warm;
   const absl::Time start = absl::Now();
   for (std::thread& t : threads) t.join();
   const double wall_s = absl::ToDoubleSeconds(absl::Now() - start);
-  std::vector<double> latency, inference, overhead;
-  int64_t batch_sum = 0;
+  std::vector<FrameSample> frames;
   int errors = 0;
   for (const SessionRun& r : runs) {
-    latency.insert(latency.end(), r.latency_ms.begin(), r.latency_ms.end());
-    inference.insert(inference.end(), r.inference_ms.begin(), r.inference_ms.end());
-    overhead.insert(overhead.end(), r.server_overhead_ms.begin(), r.server_overhead_ms.end());
-    batch_sum += r.batch_sum;
+    frames.insert(frames.end(), r.frames.begin(), r.frames.end());
     errors += r.errors;
   }
-  const double fps = static_cast<double>(latency.size()) / wall_s;
-  const double mean_batch = latency.empty() ? 0.0 : static_cast<double>(batch_sum) / latency.size();
+  std::vector<double> latency;
+  double batch_sum = 0;
+  for (const FrameSample& f : frames) {
+    latency.push_back(f.latency);
+    batch_sum += f.batch_size;
+  }
+  const double fps = static_cast<double>(frames.size()) / wall_s;
+  const double mean_batch = frames.empty() ? 0.0 : batch_sum / frames.size();
   const double bare_fps = bare_fps_at(std::max(1.0, mean_batch));
   std::printf("{\"bench\": \"server\", \"preset\": \"%s\", \"sessions\": %d, \"in_flight\": %d, "
               "\"frames\": %zu, \"errors\": %d, \"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, "
-              "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"inference_p50_ms\": %.2f, "
+              "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"queue_p50_ms\": %.2f, "
+              "\"preprocess_p50_ms\": %.2f, \"inference_p50_ms\": %.2f, "
               "\"server_overhead_p50_ms\": %.2f, \"bare_fps_at_mean_batch\": %.2f, "
               "\"throughput_ratio\": %.3f",
-              preset.c_str(), sessions, in_flight, latency.size(), errors, fps,
+              preset.c_str(), sessions, in_flight, frames.size(), errors, fps,
               Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
-              mean_batch, Percentile(inference, 0.5), Percentile(overhead, 0.5), bare_fps,
-              fps / bare_fps);
+              mean_batch, Median(frames, &FrameSample::queue),
+              Median(frames, &FrameSample::preprocess), Median(frames, &FrameSample::inference),
+              Median(frames, &FrameSample::overhead), bare_fps, fps / bare_fps);
   if (sessions == 1 && in_flight == 1) {
     std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare_batch1_ms,
                 100.0 * (Percentile(latency, 0.5) - bare_batch1_ms) / bare_batch1_ms);

@@ -1,5 +1,7 @@
 #include "server/core/preprocessor.h"
 
+#include <algorithm>
+
 #include <torch/torch.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -87,6 +89,16 @@ void WriteEgoToImage(const CameraInput& camera, double sx, double sy, float* out
     for (int j = 0; j < 4; ++j) out[4 * i + j] = static_cast<float>(m[i][j]);
 }
 
+// Zeroes the padding of one [image_height, image_width] plane around its top-left content.
+void ZeroPadding(const PreprocessorOptions& o, float* plane) {
+  const size_t pad_columns = static_cast<size_t>(o.image_width - o.content_width);
+  for (int y = 0; pad_columns > 0 && y < o.content_height; ++y) {
+    std::fill_n(plane + static_cast<size_t>(y) * o.image_width + o.content_width, pad_columns, 0.0f);
+  }
+  std::fill(plane + static_cast<size_t>(o.content_height) * o.image_width,
+            plane + static_cast<size_t>(o.image_height) * o.image_width, 0.0f);
+}
+
 }  // namespace
 
 int ReducedDecodeFactor(int source_width, int source_height, int target_width, int target_height) {
@@ -134,7 +146,9 @@ absl::StatusOr<Preprocessor> Preprocessor::Create(const PreprocessorOptions& opt
 absl::StatusOr<PreprocessedFrame> Preprocessor::Run(const FrameRequest& frame) const {
   const int64_t n = static_cast<int64_t>(frame.cameras.size());
   PreprocessedFrame out;
-  out.images = torch::zeros({n, 3, options_.image_height, options_.image_width});
+  // Every element is written: the content by RunCamera, the padding by ZeroPadding (zeroing
+  // the whole tensor first would write a tiny frame's 28 MB twice).
+  out.images = torch::empty({n, 3, options_.image_height, options_.image_width});
   out.ego2img = torch::zeros({n, 4, 4});
   const int64_t image_stride = 3 * options_.image_height * options_.image_width;
   for (int64_t i = 0; i < n; ++i) {
@@ -162,6 +176,7 @@ absl::Status Preprocessor::RunCamera(const CameraInput& camera, size_t index, fl
     cv::Mat plane(content, CV_32F, image_planes + static_cast<size_t>(c) * plane_floats,
                   static_cast<size_t>(options_.image_width) * sizeof(float));
     channels[source].convertTo(plane, CV_32F, scale, -options_.mean[static_cast<size_t>(c)] * scale);
+    ZeroPadding(options_, image_planes + static_cast<size_t>(c) * plane_floats);
   }
   WriteEgoToImage(camera, static_cast<double>(options_.content_width) / decoded.source_width,
                   static_cast<double>(options_.content_height) / decoded.source_height, ego2img);

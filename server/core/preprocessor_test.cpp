@@ -1,6 +1,9 @@
 #include "server/core/preprocessor.h"
 
 #include <gtest/gtest.h>
+
+#include <limits>
+
 #include <torch/torch.h>
 
 #include <opencv2/core.hpp>
@@ -74,6 +77,9 @@ TEST(PreprocessorTest, ReducedDecodeFactorIsTheLargestThatFits) {
 
 TEST(PreprocessorTest, PngIsResizedNormalisedInRgbOrderAndPaddedWithZeros) {
   const Preprocessor pre = Preprocessor::Create(Options()).value();
+  // Freed memory of the output's size, full of NaN: malloc is likely to hand it out again, so
+  // padding that is not written shows up.
+  torch::full({1, 3, 24, 40}, std::numeric_limits<float>::quiet_NaN());
   const PreprocessedFrame out =
       pre.Run(OneCamera(ImageEncoding::kPng, Encode(".png", QuadrantsBgr(64, 32)), 64, 32)).value();
   ASSERT_EQ(out.images.sizes(), (std::vector<int64_t>{1, 3, 24, 40}));

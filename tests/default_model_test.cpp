@@ -69,15 +69,15 @@ TEST(DefaultModelTest, ServerWithoutModelFlagsDetectsTheObjectsOfAnUnseenScene) 
       JoinDetections(*std::move(gt), *std::move(submission), "submission.json");
   ASSERT_TRUE(joined.ok()) << joined.status();
   const DetectionMetrics metrics = EvaluateDetection(*std::move(joined));
-  // This scene, on this machine: NDS 0.117, mAP 0.030, car AP 0.133, mASE 0.655 (docs/results.md
+  // This scene, on this machine: NDS 0.141, mAP 0.047, car AP 0.205, mASE 0.578 (docs/results.md
   // has the 4 held-out scenes); random weights score 0 on the first three, 1 on the last.
   const double car_ap = metrics.mean_dist_aps[DetectionClassIndex("car")];
   std::printf("default model on an unseen scene: NDS %.4f mAP %.4f car AP %.4f mASE %.3f\n",
               metrics.nd_score, metrics.mean_ap, car_ap, metrics.tp_errors[kScaleErr]);
-  EXPECT_GT(metrics.nd_score, 0.05);
-  EXPECT_GT(metrics.mean_ap, 0.01);
-  EXPECT_GT(car_ap, 0.05);
-  EXPECT_LT(metrics.tp_errors[kScaleErr], 0.8);
+  EXPECT_GT(metrics.nd_score, 0.08);
+  EXPECT_GT(metrics.mean_ap, 0.02);
+  EXPECT_GT(car_ap, 0.1);
+  EXPECT_LT(metrics.tp_errors[kScaleErr], 0.75);
   fs::remove_all(dir);
 }
 

@@ -6,7 +6,10 @@
 #
 #   tools/train_default.sh [OUT=build/train] [RUN...]
 #
-# RUN: default (the model/default run), no_temporal, one_direction, concat; none: all four.
+# RUN: default (the model/default run: the small preset with a 32x32 BEV and 0.1 TemporalMamba
+# dropout) and no_temporal (the same without temporal fusion); small (the preset as it is: 20x20
+# BEV, the paper's 0.9 dropout) and its variants small_dropout01, small_no_temporal,
+# small_one_direction, small_concat. None: all seven.
 # Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/}. The default
 # run's last checkpoint (config.json, model.safetensors) is what model/default holds.
 set -euo pipefail
@@ -14,7 +17,8 @@ cd "$(dirname "$0")/.."
 out=${1:-build/train}
 shift || true
 runs=("$@")
-[ ${#runs[@]} -gt 0 ] || runs=(default no_temporal one_direction concat)
+[ ${#runs[@]} -gt 0 ] ||
+  runs=(default no_temporal small small_dropout01 small_no_temporal small_one_direction small_concat)
 
 cmake --build build --target mambabev-scene mambabev-train >/dev/null
 bin=build/bin
@@ -24,11 +28,15 @@ mkdir -p "$out/configs"
 [ -d "$out/data/heldout" ] ||
   $bin/mambabev-scene synth --out="$out/data/heldout" --scenes=4 --frames=20 --seed=101 --width=224 --height=126
 
-# The ablations: the small preset with one switch changed.
-echo '{"preset": "small"}' > "$out/configs/default.json"
-echo '{"preset": "small", "temporal_fusion": false}' > "$out/configs/no_temporal.json"
-echo '{"preset": "small", "scan_directions": 1}' > "$out/configs/one_direction.json"
-echo '{"preset": "small", "fusion": "concat"}' > "$out/configs/concat.json"
+# The runs' configs: one switch changed at a time.
+config() { echo "$2" > "$out/configs/$1.json"; }
+config default '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1}'
+config no_temporal '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_fusion": false}'
+config small '{"preset": "small"}'
+config small_dropout01 '{"preset": "small", "temporal_dropout": 0.1}'
+config small_no_temporal '{"preset": "small", "temporal_fusion": false}'
+config small_one_direction '{"preset": "small", "scan_directions": 1}'
+config small_concat '{"preset": "small", "fusion": "concat"}'
 
 for run in "${runs[@]}"; do
   [ -f "$out/configs/$run.json" ] || { echo "train_default: unknown run $run" >&2; exit 2; }

@@ -1,7 +1,8 @@
 // mambabev-bench-serving: the server against the bare model, side by side in one run.
 //
 // Bare: the small preset's network in a loop (MambaBevInferenceModel::Run on ready inputs, with
-// history) at batch sizes 1, 2, 4: the median time per call and frames/s.
+// history) at batch sizes 1, 2, 4: the median time per call and frames/s, measured again right
+// before each server point.
 // Server: an in-process MambaBevServer on 127.0.0.1 over the same network (same seed), and N
 // sessions (--sessions) each streaming --frames synthetic frames over gRPC with K frames in
 // flight (--in_flight; K = 1 is closed loop: send, wait for the result, send the next; K = 2 is a
@@ -77,15 +78,18 @@ v1::Frame Frame(const v1::ModelInfo& info, const std::string& session, int index
   return client::SyntheticFrame(info, o);
 }
 
-// Median ms per Run() of `batch` ready samples (with history); prints the record.
-std::vector<std::pair<int, double>> BareLoop(server::InferenceModel& model, const ModelConfig& config,
-                                             const v1::ModelInfo& info) {
+using BareTable = std::vector<std::pair<int, double>>;  // (batch size, median ms per call)
+
+// Median ms per Run() of `batch` ready samples (with history) at batch 1, 2, 4, ...; prints the
+// records, tagged with the server point (`round`) they precede.
+BareTable BareLoop(server::InferenceModel& model, const ModelConfig& config,
+                   const v1::ModelInfo& info, int round) {
   const server::Preprocessor preprocessor =
       server::Preprocessor::Create(server::PreprocessorOptions::FromModelConfig(config)).value();
   const server::FrameRequest request =
       server::FrameFromProto(Frame(info, "bare", 1), "", "").value();
   const server::PreprocessedFrame input = preprocessor.Run(request).value();
-  std::vector<std::pair<int, double>> ms_by_batch;
+  BareTable ms_by_batch;
   for (int batch = 1; batch <= absl::GetFlag(FLAGS_max_batch_size); batch *= 2) {
     std::vector<ModelSample> samples(batch);
     for (ModelSample& s : samples) {
@@ -101,9 +105,9 @@ std::vector<std::pair<int, double>> BareLoop(server::InferenceModel& model, cons
     }
     const double median = Percentile(ms, 0.5);
     ms_by_batch.emplace_back(batch, median);
-    std::printf("{\"bench\": \"bare_model\", \"preset\": \"%s\", \"batch\": %d, \"ms\": %.2f, "
-                "\"fps\": %.2f}\n",
-                config.name.c_str(), batch, median, 1000.0 * batch / median);
+    std::printf("{\"bench\": \"bare_model\", \"preset\": \"%s\", \"round\": %d, \"batch\": %d, "
+                "\"ms\": %.2f, \"fps\": %.2f}\n",
+                config.name.c_str(), round, batch, median, 1000.0 * batch / median);
     std::fflush(stdout);
   }
   return ms_by_batch;
@@ -118,6 +122,18 @@ struct FrameSample {
   double overhead = 0;    // server: total - inference
   int batch_size = 0;
 };
+
+// Bare frames/s at a (mean) batch size, interpolated between the measured ones.
+double BareFpsAt(const BareTable& bare_ms, double batch) {
+  double fps_lo = 1000.0 / bare_ms.front().second, b_lo = 1;
+  for (const auto& [b, ms] : bare_ms) {
+    const double fps = 1000.0 * b / ms;
+    if (b >= batch) return b == b_lo ? fps : fps_lo + (fps - fps_lo) * (batch - b_lo) / (b - b_lo);
+    fps_lo = fps;
+    b_lo = b;
+  }
+  return fps_lo;
+}
 
 struct SessionRun {
   std::vector<FrameSample> frames;
@@ -174,10 +190,9 @@ void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
 }
 
 // Runs `sessions` concurrent sessions and prints their record.
-template <typename BareFps>
 void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
                    const std::string& preset, int sessions, int in_flight, int round,
-                   const BareFps& bare_fps_at, double bare_batch1_ms) {
+                   const BareTable& bare_ms) {
   std::vector<SessionRun> runs(sessions);
   std::vector<std::thread> threads;
   auto* warm = new absl::Barrier(sessions + 1);  // deleted by the last Block()
@@ -203,7 +218,7 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
   }
   const double fps = static_cast<double>(frames.size()) / wall_s;
   const double mean_batch = frames.empty() ? 0.0 : batch_sum / frames.size();
-  const double bare_fps = bare_fps_at(std::max(1.0, mean_batch));
+  const double bare_fps = BareFpsAt(bare_ms, std::max(1.0, mean_batch));
   std::printf("{\"bench\": \"server\", \"preset\": \"%s\", \"sessions\": %d, \"in_flight\": %d, "
               "\"frames\": %zu, \"errors\": %d, \"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, "
               "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"queue_p50_ms\": %.2f, "
@@ -216,8 +231,9 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
               Median(frames, &FrameSample::preprocess), Median(frames, &FrameSample::inference),
               Median(frames, &FrameSample::overhead), bare_fps, fps / bare_fps);
   if (sessions == 1 && in_flight == 1) {
-    std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare_batch1_ms,
-                100.0 * (Percentile(latency, 0.5) - bare_batch1_ms) / bare_batch1_ms);
+    const double bare1 = bare_ms.front().second;
+    std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare1,
+                100.0 * (Percentile(latency, 0.5) - bare1) / bare1);
   }
   std::printf("}\n");
   std::fflush(stdout);
@@ -242,27 +258,16 @@ int Run() {
       client::MambaBevClient::Create(client_options).value();
   const v1::ModelInfo info = client->GetModelInfo().value();
 
-  const std::vector<std::pair<int, double>> bare_ms = BareLoop(*bare, config, info);
-  bare.reset();
-  auto bare_fps_at = [&bare_ms](double batch) {  // interpolated between measured batch sizes
-    double fps_lo = 1000.0 / bare_ms.front().second, b_lo = 1;
-    for (const auto& [b, ms] : bare_ms) {
-      const double fps = 1000.0 * b / ms;
-      if (b >= batch) return b == b_lo ? fps : fps_lo + (fps - fps_lo) * (batch - b_lo) / (b - b_lo);
-      fps_lo = fps;
-      b_lo = b;
-    }
-    return fps_lo;
-  };
-
   int round = 0;
   const std::vector<std::string> counts = absl::StrSplit(absl::GetFlag(FLAGS_sessions), ',');
   const std::vector<std::string> windows = absl::StrSplit(absl::GetFlag(FLAGS_in_flight), ',');
   for (const std::string& window : windows) {
-    const int in_flight = std::stoi(window);
     for (const std::string& text : counts) {
-      MeasureServer(client.get(), info, config.name, std::stoi(text), in_flight, round++,
-                    bare_fps_at, bare_ms.front().second);
+      // The bare loop right before each server point: this machine's speed drifts by 10-20%
+      // within a minute, so each ratio compares neighbours in time.
+      const BareTable bare_ms = BareLoop(*bare, config, info, round);
+      MeasureServer(client.get(), info, config.name, std::stoi(text), std::stoi(window), round++,
+                    bare_ms);
     }
   }
   server->Shutdown(absl::Now() + absl::Seconds(5));

@@ -31,7 +31,9 @@ constexpr char kUsage[] =
     "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
     "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/, and with\n"
     "--eval_scenes OUT/eval.csv (held-out mAP, NDS and TP errors every --eval_every steps and at the end).\n"
-    "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input error.\n";
+    "Ctrl-C (SIGINT) or SIGTERM: checkpoints the current step and exits; a second one kills at once.\n"
+    "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input error,\n"
+    "3 interrupted (checkpoint written; continue with --resume).\n";
 
 using Flags = std::map<std::string, std::string>;
 
@@ -153,7 +155,8 @@ absl::Status Evaluate(Trainer& trainer, Evaluation& evaluation, std::ostream& ou
 
 // Runs the steps; returns the exit code.
 int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, Evaluation* evaluation,
-          std::ostream& out, std::ostream& err, bool terminal) {
+          std::ostream& out, std::ostream& err, bool terminal,
+          const std::atomic<bool>* stop_requested) {
   using Clock = std::chrono::steady_clock;
   const int64_t total = trainer.options().steps;
   const int64_t first = trainer.iteration();
@@ -192,12 +195,20 @@ int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, Evaluation* evalu
     }
     const bool checkpoint = trainer.done() || (run.checkpoint_every > 0 &&
                                                trainer.iteration() % run.checkpoint_every == 0);
-    if (checkpoint) {
+    const bool stop = stop_requested != nullptr && stop_requested->load();
+    if (checkpoint || stop) {
       if (absl::Status s = trainer.SaveCheckpoint(CheckpointDir(run.out_dir, trainer.iteration()));
           !s.ok()) {
         err << "mambabev-train: " << s.message() << "\n";
         return kTrainExitFailure;
       }
+    }
+    if (stop && !trainer.done()) {
+      const std::string dir = CheckpointDir(run.out_dir, trainer.iteration());
+      err << (terminal ? "\n" : "") << "mambabev-train: interrupted after step "
+          << trainer.iteration() << " of " << total << "; checkpoint " << dir
+          << "; continue with the same flags and --resume=" << dir << "\n";
+      return kTrainExitInterrupted;
     }
   }
   if (terminal) out << "\n";
@@ -213,7 +224,7 @@ int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, Evaluation* evalu
 }  // namespace
 
 int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err,
-                bool terminal) {
+                bool terminal, const std::atomic<bool>* stop_requested) {
   if (!args.empty() && (args[0] == "--help" || args[0] == "-h" || args[0] == "help")) {
     out << kUsage;
     return kTrainExitOk;
@@ -275,7 +286,7 @@ int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::os
     evaluation = Evaluation{*std::move(evaluator), *std::move(eval_csv)};
   }
   const int code = Train(**trainer, *run, *csv, evaluation ? &*evaluation : nullptr, out, err,
-                         terminal);
+                         terminal, stop_requested);
   if (!csv->points().empty()) {
     if (absl::Status s = WriteLossCurvePng(csv->points(), run->out_dir + "/loss_curve.png"); !s.ok()) {
       err << "mambabev-train: " << s.message() << "\n";

@@ -243,6 +243,38 @@ TEST_F(TrainerTest, CommandLineEvaluatesEveryNStepsAndAtTheEnd) {
   EXPECT_NE(usage.str().find("--eval_every needs --eval_scenes"), std::string::npos) << usage.str();
 }
 
+TEST_F(TrainerTest, InterruptCheckpointsTheStepTakenAndResumeFinishesTheRun) {
+  const fs::path out = root_ / "interrupted_run";
+  const std::vector<std::string> flags = {"--scenes=" + (root_ / "one").string(),
+                                          "--out=" + out.string(), "--steps=3",
+                                          "--warmup_iters=0", "--queue_length=1",
+                                          "--checkpoint_every=0"};
+  const std::atomic<bool> stop{true};  // as if SIGINT arrived during the first step
+  std::ostringstream first_out, first_err;
+  ASSERT_EQ(RunTrainCli(flags, first_out, first_err, /*terminal=*/false, &stop),
+            kTrainExitInterrupted)
+      << first_err.str();
+  const fs::path checkpoint = out / "checkpoints/step-00000001";
+  EXPECT_TRUE(fs::exists(checkpoint));
+  EXPECT_FALSE(fs::exists(out / "checkpoints/step-00000003"));
+  EXPECT_TRUE(fs::exists(out / "loss_curve.png"));
+  EXPECT_NE(first_err.str().find("interrupted after step 1 of 3; checkpoint " + checkpoint.string() +
+                                 "; continue with the same flags and --resume=" +
+                                 checkpoint.string()),
+            std::string::npos)
+      << first_err.str();
+
+  std::vector<std::string> resume = flags;
+  resume.push_back("--resume=" + checkpoint.string());
+  std::ostringstream second_out, second_err;
+  ASSERT_EQ(RunTrainCli(resume, second_out, second_err, false), kTrainExitOk) << second_err.str();
+  EXPECT_TRUE(fs::exists(out / "checkpoints/step-00000003"));
+  std::ifstream csv(out / "losses.csv");
+  int rows = 0;
+  for (std::string line; std::getline(csv, line);) ++rows;
+  EXPECT_EQ(rows, 1 + 3);  // the header, step 1 from the first run, steps 2 and 3 resumed
+}
+
 TEST_F(TrainerTest, MissingImageStopsWithTheFileName) {
   const std::string dir = EditedCopy("four", "missing_image");
   const fs::path image = fs::path(dir) / "images/000002/CAM_BACK.jpg";

@@ -21,6 +21,7 @@
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
+#include "server/core/openmp_pools.h"
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
 #include "server/metrics/prometheus_metrics.h"
@@ -158,20 +159,24 @@ absl::StatusOr<ModelLoaderOptions> LoaderOptionsFromFlags() {
   return loader;
 }
 
+// Loads the model on a thread that exits before serving starts (openmp_pools.h: the worker's
+// OpenMP pool must be the process's only one).
 absl::Status LoadAndAttach(MambaBevServer& server) {
-  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
-  if (!loader.ok()) return loader.status();
-  absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
-  if (!loaded.ok()) return loaded.status();
-  const ModelConfig config = loaded->config;
-  const std::string identity = loaded->weights_identity;
-  MambaBevModelOptions model_options;
-  model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
-  model_options.device = absl::GetFlag(FLAGS_device);
-  absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
-      MambaBevInferenceModel::Create(*std::move(loaded), model_options);
-  if (!model.ok()) return model.status();
-  return server.AttachModel(*std::move(model), config, identity);
+  return RunOnExitingThread([&server]() -> absl::Status {
+    absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
+    if (!loader.ok()) return loader.status();
+    absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
+    if (!loaded.ok()) return loaded.status();
+    const ModelConfig config = loaded->config;
+    const std::string identity = loaded->weights_identity;
+    MambaBevModelOptions model_options;
+    model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
+    model_options.device = absl::GetFlag(FLAGS_device);
+    absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
+        MambaBevInferenceModel::Create(*std::move(loaded), model_options);
+    if (!model.ok()) return model.status();
+    return server.AttachModel(*std::move(model), config, identity);
+  });
 }
 
 int Run() {

@@ -10,10 +10,16 @@
 // latency percentiles, mean batch size, the server's inference time and its own time per frame
 // (its total minus inference), and the ratios to the bare loop: throughput / bare throughput at
 // the batch size the server reached, and at one session the latency added over a bare batch of
-// one.
+// one. Both report the process's voluntary context switches per call / per frame (a bare call
+// whose OpenMP threads spin makes almost none; see openmp_pools.h).
+// Every point gets a server of its own, and the bare loop and the model loading run on threads
+// that exit, so that only the pool of the thread running the network exists at a time
+// (openmp_pools.h: a second OpenMP pool makes the running one sleep at every barrier).
 // Prints one JSON object per line. Frames carry raw RGB at the model's content size, so image
 // decoding (measured by mambabev-bench-preprocess) is not part of the comparison; every frame is
 // made before its session's timed part starts, so making them is not either.
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <deque>
@@ -34,6 +40,7 @@
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
+#include "server/core/openmp_pools.h"
 #include "server/core/preprocessor.h"
 #include "server/grpc/convert.h"
 #include "server/grpc/mambabev_server.h"
@@ -51,6 +58,14 @@ namespace mambabev::bench {
 namespace {
 
 using server::ModelSample;
+
+// Voluntary context switches of the whole process so far (a thread that blocks: a sleeping
+// OpenMP helper, a gRPC thread waiting for work).
+long VoluntarySwitches() {
+  struct rusage usage = {};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_nvcsw;
+}
 
 double Percentile(std::vector<double> values, double q) {
   if (values.empty()) return 0.0;
@@ -98,16 +113,22 @@ BareTable BareLoop(server::InferenceModel& model, const ModelConfig& config,
       s.prev_bev = torch::zeros({config.bev_h * config.bev_w, config.embed_dims});
     }
     std::vector<double> ms;
+    long switches = 0;
     for (int r = 0; r <= absl::GetFlag(FLAGS_repeats); ++r) {
+      const long switches_before = VoluntarySwitches();
       const absl::Time start = absl::Now();
       if (!model.Run(samples).ok()) std::abort();
-      if (r > 0) ms.push_back(absl::ToDoubleMilliseconds(absl::Now() - start));  // r 0: warm-up
+      if (r > 0) {  // r 0: warm-up
+        ms.push_back(absl::ToDoubleMilliseconds(absl::Now() - start));
+        switches += VoluntarySwitches() - switches_before;
+      }
     }
     const double median = Percentile(ms, 0.5);
     ms_by_batch.emplace_back(batch, median);
     std::printf("{\"bench\": \"bare_model\", \"preset\": \"%s\", \"round\": %d, \"batch\": %d, "
-                "\"ms\": %.2f, \"fps\": %.2f}\n",
-                config.name.c_str(), round, batch, median, 1000.0 * batch / median);
+                "\"ms\": %.2f, \"fps\": %.2f, \"switches_per_call\": %.1f}\n",
+                config.name.c_str(), round, batch, median, 1000.0 * batch / median,
+                static_cast<double>(switches) / static_cast<double>(ms.size()));
     std::fflush(stdout);
   }
   return ms_by_batch;
@@ -201,9 +222,11 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
                          absl::GetFlag(FLAGS_frames), in_flight, warm, &runs[s]);
   }
   if (warm->Block()) delete warm;
+  const long switches_before = VoluntarySwitches();
   const absl::Time start = absl::Now();
   for (std::thread& t : threads) t.join();
   const double wall_s = absl::ToDoubleSeconds(absl::Now() - start);
+  const long switches = VoluntarySwitches() - switches_before;
   std::vector<FrameSample> frames;
   int errors = 0;
   for (const SessionRun& r : runs) {
@@ -224,12 +247,13 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
               "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"queue_p50_ms\": %.2f, "
               "\"preprocess_p50_ms\": %.2f, \"inference_p50_ms\": %.2f, "
               "\"server_overhead_p50_ms\": %.2f, \"bare_fps_at_mean_batch\": %.2f, "
-              "\"throughput_ratio\": %.3f",
+              "\"throughput_ratio\": %.3f, \"switches_per_frame\": %.1f",
               preset.c_str(), sessions, in_flight, frames.size(), errors, fps,
               Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
               mean_batch, Median(frames, &FrameSample::queue),
               Median(frames, &FrameSample::preprocess), Median(frames, &FrameSample::inference),
-              Median(frames, &FrameSample::overhead), bare_fps, fps / bare_fps);
+              Median(frames, &FrameSample::overhead), bare_fps, fps / bare_fps,
+              frames.empty() ? 0.0 : static_cast<double>(switches) / static_cast<double>(frames.size()));
   if (sessions == 1 && in_flight == 1) {
     const double bare1 = bare_ms.front().second;
     std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare1,
@@ -239,38 +263,53 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
   std::fflush(stdout);
 }
 
-int Run() {
-  ModelConfig config;
-  std::unique_ptr<server::MambaBevInferenceModel> bare = LoadNetwork(&config);
-  ModelConfig served_config;
-  std::unique_ptr<server::MambaBevInferenceModel> served = LoadNetwork(&served_config);
+// One server point's server: started before the point's bare loop and shut down after the point
+// (so that while each runs, its OpenMP pool is the process's only one: openmp_pools.h).
+struct ServedModel {
+  std::unique_ptr<server::MambaBevServer> server;
+  std::unique_ptr<client::MambaBevClient> client;
+  v1::ModelInfo info;
+};
 
+ServedModel StartServer() {
+  ModelConfig config;
+  std::unique_ptr<server::MambaBevInferenceModel> model =
+      server::RunOnExitingThread([&config] { return LoadNetwork(&config); });
   server::ServerOptions options;
   options.listen_address = "127.0.0.1:0";
   options.batcher.max_batch_size = absl::GetFlag(FLAGS_max_batch_size);
   options.batcher.preprocess_threads = 1;
   options.sessions.max_frames_per_second = 0;
-  std::unique_ptr<server::MambaBevServer> server = server::MambaBevServer::Start(options).value();
-  if (!server->AttachModel(std::move(served), served_config, "random-init:seed=0").ok()) return 1;
+  ServedModel served;
+  served.server = server::MambaBevServer::Start(options).value();
+  if (!served.server->AttachModel(std::move(model), config, "random-init:seed=0").ok()) std::abort();
   client::ClientOptions client_options;
-  client_options.target = absl::StrFormat("127.0.0.1:%d", server->port());
-  std::unique_ptr<client::MambaBevClient> client =
-      client::MambaBevClient::Create(client_options).value();
-  const v1::ModelInfo info = client->GetModelInfo().value();
+  client_options.target = absl::StrFormat("127.0.0.1:%d", served.server->port());
+  served.client = client::MambaBevClient::Create(client_options).value();
+  served.info = served.client->GetModelInfo().value();
+  return served;
+}
 
+int Run() {
+  ModelConfig config;
+  std::unique_ptr<server::MambaBevInferenceModel> bare =
+      server::RunOnExitingThread([&config] { return LoadNetwork(&config); });
   int round = 0;
   const std::vector<std::string> counts = absl::StrSplit(absl::GetFlag(FLAGS_sessions), ',');
   const std::vector<std::string> windows = absl::StrSplit(absl::GetFlag(FLAGS_in_flight), ',');
   for (const std::string& window : windows) {
     for (const std::string& text : counts) {
+      ServedModel served = StartServer();  // its worker has no OpenMP pool until its first frame
       // The bare loop right before each server point: this machine's speed drifts by 10-20%
       // within a minute, so each ratio compares neighbours in time.
-      const BareTable bare_ms = BareLoop(*bare, config, info, round);
-      MeasureServer(client.get(), info, config.name, std::stoi(text), std::stoi(window), round++,
-                    bare_ms);
+      const BareTable bare_ms = server::RunOnExitingThread(
+          [&] { return BareLoop(*bare, config, served.info, round); });
+      MeasureServer(served.client.get(), served.info, config.name, std::stoi(text),
+                    std::stoi(window), round++, bare_ms);
+      served.client.reset();
+      served.server->Shutdown(absl::Now() + absl::Seconds(5));
     }
   }
-  server->Shutdown(absl::Now() + absl::Seconds(5));
   return 0;
 }
 

@@ -4,21 +4,23 @@
 # the run is deterministic for a given build, machine and thread count), evaluates the held-out
 # scenes every 1000 steps, and trains each ablation the same way.
 #
-#   tools/train_default.sh [OUT=build/train] [RUN...]
+#   [SEED=1] tools/train_default.sh [OUT=build/train] [RUN...]
 #
 # RUN: default (the model/default run: the small preset with a 32x32 BEV and 0.1 TemporalMamba
-# dropout) and no_temporal (the same without temporal fusion); small (the preset as it is: 20x20
-# BEV, the paper's 0.9 dropout) and its variants small_dropout01, small_no_temporal,
-# small_one_direction, small_concat. None: all seven.
-# Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/}. The default
-# run's last checkpoint (config.json, model.safetensors) is what model/default holds.
+# dropout), no_temporal (the same without temporal fusion) and bev50 (the same with a 50x50 BEV);
+# small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its variants
+# small_dropout01, small_no_temporal, small_one_direction, small_concat. None: all eight.
+# Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/} (with SEED
+# other than 1: OUT/runs/RUN_seedSEED/). The default run's last checkpoint (config.json,
+# model.safetensors) is what model/default holds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-build/train}
 shift || true
 runs=("$@")
 [ ${#runs[@]} -gt 0 ] ||
-  runs=(default no_temporal small small_dropout01 small_no_temporal small_one_direction small_concat)
+  runs=(default no_temporal bev50 small small_dropout01 small_no_temporal small_one_direction small_concat)
+seed=${SEED:-1}
 
 cmake --build build --target mambabev-scene mambabev-train >/dev/null
 bin=build/bin
@@ -32,6 +34,7 @@ mkdir -p "$out/configs"
 config() { echo "$2" > "$out/configs/$1.json"; }
 config default '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1}'
 config no_temporal '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_fusion": false}'
+config bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1}'
 config small '{"preset": "small"}'
 config small_dropout01 '{"preset": "small", "temporal_dropout": 0.1}'
 config small_no_temporal '{"preset": "small", "temporal_fusion": false}'
@@ -40,7 +43,9 @@ config small_concat '{"preset": "small", "fusion": "concat"}'
 
 for run in "${runs[@]}"; do
   [ -f "$out/configs/$run.json" ] || { echo "train_default: unknown run $run" >&2; exit 2; }
-  $bin/mambabev-train --scenes="$out/data/train" --out="$out/runs/$run" --preset="$out/configs/$run.json" \
-    --steps=4200 --warmup_iters=100 --lr=1e-3 --backbone_lr_mult=1 --seed=1 --threads=1 \
+  name=$run
+  [ "$seed" = 1 ] || name=${run}_seed$seed
+  $bin/mambabev-train --scenes="$out/data/train" --out="$out/runs/$name" --preset="$out/configs/$run.json" \
+    --steps=4200 --warmup_iters=100 --lr=1e-3 --backbone_lr_mult=1 --seed="$seed" --threads=1 \
     --checkpoint_every=1000 --log_every=100 --eval_scenes="$out/data/heldout" --eval_every=1000
 done

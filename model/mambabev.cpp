@@ -107,6 +107,9 @@ class DetectionHeadImpl : public torch::nn::Module {
     return torch::cat({x, y}, -1).reshape({h * w, -1});
   }
 
+  // The BEV encoder alone: [B, bev_h * bev_w, embed_dims].
+  torch::Tensor EncodeBev(const torch::Tensor& features, const LevelShapes& shapes,
+                          const BatchInput& input);
   BatchOutput forward(const torch::Tensor& features, const LevelShapes& shapes,
                       const BatchInput& input);
 
@@ -152,12 +155,10 @@ std::vector<Detections> DetectionHeadImpl::Decode(const BatchOutput& out) const 
   return per_sample;
 }
 
-BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const LevelShapes& shapes,
-                                       const BatchInput& input) {
-  const int64_t b = features.size(0), c = config_.embed_dims;
+torch::Tensor DetectionHeadImpl::EncodeBev(const torch::Tensor& features, const LevelShapes& shapes,
+                                           const BatchInput& input) {
+  const int64_t b = features.size(0);
   const auto dtype = features.scalar_type();
-
-  // BEV encoder.
   const torch::Tensor can = transformer->can_bus_mlp->forward(input.can_bus.to(dtype));  // [B, C]
   const torch::Tensor bev_query = bev_embedding->weight.unsqueeze(0) + can.unsqueeze(1);
   EncoderContext context;
@@ -172,7 +173,13 @@ BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const Leve
       any_history && config_.temporal_fusion
           ? AlignPreviousBev(input.prev_bev.to(dtype), input.cur_to_prev, config_)
           : torch::zeros_like(bev_query);
-  const torch::Tensor bev = transformer->encoder(bev_query, context, input.ego2img);
+  return transformer->encoder(bev_query, context, input.ego2img);
+}
+
+BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const LevelShapes& shapes,
+                                       const BatchInput& input) {
+  const int64_t b = features.size(0), c = config_.embed_dims;
+  const torch::Tensor bev = EncodeBev(features, shapes, input);
 
   // Decoder: query_embedding = [positional | content].
   const auto halves = query_embedding->weight.split(c, 1);
@@ -200,7 +207,7 @@ MambaBEVImpl::MambaBEVImpl(const ModelConfig& config) : config_(config) {
                           std::make_shared<DetectionHeadImpl>(config_, config_.fpn_levels));
 }
 
-BatchOutput MambaBEVImpl::forward(const BatchInput& input) {
+MambaBEVImpl::ImageFeatures MambaBEVImpl::EncodeImages(const BatchInput& input) {
   const int64_t b = input.images.size(0), cams = input.images.size(1);
   TORCH_CHECK(cams == config_.num_cameras, "images: expected ", config_.num_cameras,
               " cameras, got ", cams);
@@ -212,16 +219,27 @@ BatchOutput MambaBEVImpl::forward(const BatchInput& input) {
   // Each level [B*Ncam, C, h, w] -> [B, Ncam, h*w, C] + camera and level embeddings.
   const auto& transformer = head_->transformer;
   std::vector<torch::Tensor> flat;
-  LevelShapes shapes;
+  ImageFeatures features;
   for (size_t l = 0; l < levels.size(); ++l) {
     const torch::Tensor& f = levels[l];
-    shapes.emplace_back(f.size(2), f.size(3));
+    features.shapes.emplace_back(f.size(2), f.size(3));
     torch::Tensor x = f.flatten(2).transpose(1, 2).reshape({b, cams, -1, f.size(1)});
     x = x + transformer->cams_embeds.view({1, cams, 1, -1}).to(x.scalar_type()) +
         transformer->level_embeds[static_cast<int64_t>(l)].view({1, 1, 1, -1}).to(x.scalar_type());
     flat.push_back(x);
   }
-  return head_->forward(torch::cat(flat, 2), shapes, input);
+  features.flat = torch::cat(flat, 2);
+  return features;
+}
+
+BatchOutput MambaBEVImpl::forward(const BatchInput& input) {
+  const ImageFeatures features = EncodeImages(input);
+  return head_->forward(features.flat, features.shapes, input);
+}
+
+torch::Tensor MambaBEVImpl::EncodeBev(const BatchInput& input) {
+  const ImageFeatures features = EncodeImages(input);
+  return head_->EncodeBev(features.flat, features.shapes, input);
 }
 
 void MambaBEVImpl::PrepareForInference() { img_backbone_->PrepareForInference(); }

@@ -20,6 +20,7 @@
 
 #include <vector>
 
+#include "model/attention/ms_deform_attn.h"
 #include "model/backbone/fpn.h"
 #include "model/backbone/resnet.h"
 #include "model/core/config.h"
@@ -81,6 +82,11 @@ class MambaBEVImpl : public torch::nn::Module {
 
   BatchOutput forward(const BatchInput& input);
 
+  // The BEV encoder alone: forward(input).bev without the decoder, the prediction branches and
+  // decoding ([B, bev_h * bev_w, embed_dims]). BEVFormer's history frames in training need no
+  // more (its obtain_history_bev); equal to forward's map in eval mode.
+  torch::Tensor EncodeBev(const BatchInput& input);
+
   // Caches BatchNorm-folded backbone weights for eval-mode inference; call again after the
   // weights change (e.g. after loading). Training mode never uses the cache.
   void PrepareForInference();
@@ -90,6 +96,14 @@ class MambaBEVImpl : public torch::nn::Module {
   int64_t feature_levels() const { return config_.fpn_levels; }
 
  private:
+  // The FPN levels flattened for the encoder: [B, Ncam, sum of h*w, C] with the camera and
+  // level embeddings added, and each level's (h, w).
+  struct ImageFeatures {
+    torch::Tensor flat;
+    LevelShapes shapes;
+  };
+  ImageFeatures EncodeImages(const BatchInput& input);
+
   ModelConfig config_;
   std::shared_ptr<ResNetImpl> img_backbone_;
   std::shared_ptr<FPNImpl> img_neck_;

@@ -76,6 +76,21 @@ TEST(MambaBEV, BatchOfThreeWithMixedHistoryEqualsThreeSingleRuns) {
   }
 }
 
+TEST(MambaBEV, EncodeBevEqualsTheForwardMapWithAndWithoutHistory) {
+  const ModelConfig c = Preset("small");
+  torch::manual_seed(7);
+  MambaBEV model(c);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  BatchInput batch = RandomBatch(c, 2, 8);
+  batch.has_prev = torch::tensor({true, false});
+  const torch::Tensor encoded = model->EncodeBev(batch);
+  EXPECT_TRUE(torch::equal(encoded, model->forward(batch).bev));
+  // The map carries the history: the sample with it differs from the same frame without.
+  batch.has_prev = torch::tensor({false, false});
+  EXPECT_GT((model->EncodeBev(batch)[0] - encoded[0]).abs().max().item<float>(), 1e-3);
+}
+
 TEST(MambaBEV, HistoryChangesTheResultAndIsIgnoredWithoutTemporalFusion) {
   ModelConfig c = Preset("small");
   torch::manual_seed(5);

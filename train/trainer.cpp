@@ -103,7 +103,7 @@ absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
   for (size_t k = 0; k + 1 < queue.size(); ++k) {
     MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input,
                                     dataset_->LoadFrame(sample.scene, queue[k], previous));
-    bev = model_->forward(StackFrames({input}, {bev}, options_.model)).bev[0];
+    bev = model_->EncodeBev(StackFrames({input}, {bev}, options_.model))[0];
     previous = queue[k];
   }
   return bev;

@@ -5,8 +5,9 @@
 //      permutation of the dataset's samples drawn from (seed, epoch).
 //   2. Temporal queue per sample (SceneDataset::QueueFrames, choice drawn from (seed, i)): the
 //      history frames run one after another in eval mode without gradients, each fusing the BEV
-//      map of the one before (the first has none), as BEVFormer's obtain_history_bev; their last
-//      BEV map is the sample's previous BEV.
+//      map of the one before (the first has none), as BEVFormer's obtain_history_bev, through
+//      the BEV encoder only (MambaBEV::EncodeBev); their last BEV map is the sample's previous
+//      BEV.
 //   3. The batch of samples runs in training mode with gradients (dropout masks drawn from
 //      torch's generator seeded from (seed, i)); DetectionLoss over every decoder layer. With the
 //      motion or planning head in the config, the heads run again on the training agents

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <set>
 
 #include "model/core/camera_rig.h"
@@ -89,6 +90,42 @@ TEST(MambaBEV, EncodeBevEqualsTheForwardMapWithAndWithoutHistory) {
   // The map carries the history: the sample with it differs from the same frame without.
   batch.has_prev = torch::tensor({false, false});
   EXPECT_GT((model->EncodeBev(batch)[0] - encoded[0]).abs().max().item<float>(), 1e-3);
+}
+
+// Reduced precision follows the weights: the model converted to bfloat16 (the reduced type this
+// CPU LibTorch runs; float16 is the same path on CUDA) takes bfloat16 images and previous maps,
+// keeps its outputs in bfloat16, decodes in float32, and stays close to the float32 model.
+TEST(MambaBEV, RunsInTheDtypeOfItsWeightsCloseToFloat32) {
+  const ModelConfig c = Preset("small");
+  torch::manual_seed(9);
+  MambaBEV reference(c);
+  reference->eval();
+  torch::manual_seed(9);
+  MambaBEV reduced(c);
+  reduced->to(torch::kBFloat16);
+  reduced->eval();
+  reduced->PrepareForInference();
+  torch::NoGradGuard no_grad;
+  BatchInput in = RandomBatch(c, 2, 10);
+  in.has_prev = torch::tensor({true, false});
+  const BatchOutput want = reference->forward(in);
+  BatchInput low = in;
+  low.images = in.images.to(torch::kBFloat16);
+  low.prev_bev = in.prev_bev.to(torch::kBFloat16);
+  const BatchOutput got = reduced->forward(low);
+  EXPECT_EQ(got.bev.scalar_type(), torch::kBFloat16);
+  EXPECT_EQ(got.cls_logits.scalar_type(), torch::kBFloat16);
+  ASSERT_EQ(got.detections.size(), 2u);
+  EXPECT_EQ(got.detections[0].boxes.scalar_type(), torch::kFloat32);
+  const auto relative = [](const torch::Tensor& a, const torch::Tensor& b) {
+    return ((a.to(torch::kFloat32) - b).norm() / b.norm()).item<double>();
+  };
+  std::printf("bfloat16 vs float32: bev %.4f, logits %.4f, boxes %.4f (relative L2)\n",
+              relative(got.bev, want.bev), relative(got.cls_logits, want.cls_logits),
+              relative(got.box_codes, want.box_codes));
+  EXPECT_LT(relative(got.bev, want.bev), 0.05);
+  EXPECT_LT(relative(got.cls_logits, want.cls_logits), 0.05);
+  EXPECT_LT(relative(got.box_codes, want.box_codes), 0.05);
 }
 
 TEST(MambaBEV, HistoryChangesTheResultAndIsIgnoredWithoutTemporalFusion) {

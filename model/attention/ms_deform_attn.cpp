@@ -4,6 +4,16 @@ namespace mambabev {
 
 namespace F = torch::nn::functional;
 
+torch::Tensor GridSampleBilinear(const torch::Tensor& input, const torch::Tensor& grid) {
+  const auto options =
+      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false);
+  const auto dtype = input.scalar_type();
+  if (input.is_cpu() && (dtype == torch::kHalf || dtype == torch::kBFloat16)) {
+    return F::grid_sample(input.to(torch::kFloat32), grid.to(torch::kFloat32), options).to(dtype);
+  }
+  return F::grid_sample(input, grid.to(dtype), options);
+}
+
 torch::Tensor MultiScaleDeformableSample(const torch::Tensor& value, const LevelShapes& shapes,
                                          const torch::Tensor& sampling_locations,
                                          const torch::Tensor& attention_weights) {
@@ -31,17 +41,14 @@ torch::Tensor MultiScaleDeformableSample(const torch::Tensor& value, const Level
     torch::Tensor g = grids.select(3, static_cast<int64_t>(level))
                           .permute({0, 2, 1, 3, 4})
                           .reshape({batch * heads, queries, points, 2});
-    sampled.push_back(F::grid_sample(v, g,
-                                     F::GridSampleFuncOptions()
-                                         .mode(torch::kBilinear)
-                                         .padding_mode(torch::kZeros)
-                                         .align_corners(false)));  // [B*heads, dh, Q, P]
+    sampled.push_back(GridSampleBilinear(v, g));  // [B*heads, dh, Q, P]
     start += h * w;
   }
   // [B*heads, dh, Q, levels*P]
   torch::Tensor stacked = torch::stack(sampled, -2).flatten(-2);
   torch::Tensor weights = attention_weights.permute({0, 2, 1, 3, 4})
-                              .reshape({batch * heads, 1, queries, -1});
+                              .reshape({batch * heads, 1, queries, -1})
+                              .to(value.scalar_type());
   torch::Tensor out = (stacked * weights).sum(-1);  // [B*heads, dh, Q]
   return out.view({batch, heads * head_dim, queries}).transpose(1, 2).contiguous();
 }

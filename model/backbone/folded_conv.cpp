@@ -2,8 +2,15 @@
 
 #include <stdexcept>
 #include <string>
+#include <variant>
 
 namespace mambabev {
+
+// Conv options hold c10::variant in LibTorch 1.x and std::variant in 2.x: the unqualified calls
+// below find the matching get / holds_alternative by argument-dependent lookup.
+using std::get;
+using std::holds_alternative;
+
 namespace {
 
 std::vector<int64_t> ToVector(const torch::ExpandingArray<2>& a) { return {(*a)[0], (*a)[1]}; }
@@ -32,8 +39,8 @@ torch::Tensor FoldedConv::operator()(const torch::Tensor& x) const {
 FoldedConv FoldConvBatchNorm(const torch::nn::Conv2dImpl& conv, const torch::nn::BatchNorm2dImpl& bn,
                              ConvLayout layout) {
   const auto& conv_options = conv.options;
-  if (!c10::holds_alternative<torch::ExpandingArray<2>>(conv_options.padding()) ||
-      !c10::holds_alternative<torch::enumtype::kZeros>(conv_options.padding_mode())) {
+  if (!holds_alternative<torch::ExpandingArray<2>>(conv_options.padding()) ||
+      !holds_alternative<torch::enumtype::kZeros>(conv_options.padding_mode())) {
     throw std::invalid_argument("FoldConvBatchNorm: conv padding must be explicit zero padding");
   }
   if (!bn.options.affine() || !bn.options.track_running_stats()) {
@@ -56,7 +63,7 @@ FoldedConv FoldConvBatchNorm(const torch::nn::Conv2dImpl& conv, const torch::nn:
   FoldedConv folded;
   folded.bias = bn.bias + (conv_bias - bn.running_mean) * scale;
   folded.stride = ToVector(conv_options.stride());
-  folded.padding = ToVector(c10::get<torch::ExpandingArray<2>>(conv_options.padding()));
+  folded.padding = ToVector(get<torch::ExpandingArray<2>>(conv_options.padding()));
   folded.dilation = ToVector(conv_options.dilation());
   folded.groups = conv_options.groups();
   folded.layout = layout;

@@ -4,8 +4,14 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
+#include <variant>
 
 namespace mambabev {
+
+// Conv options hold c10::variant in LibTorch 1.x and std::variant in 2.x: the unqualified call
+// below finds the matching get by argument-dependent lookup.
+using std::get;
+
 namespace {
 
 constexpr int64_t kStemChannels = 64;
@@ -50,7 +56,7 @@ torch::nn::Conv2d MakeConv(int64_t in, int64_t out, int64_t kernel, int64_t stri
 // Output size of a conv along one axis.
 int64_t ConvOut(int64_t in, const torch::nn::detail::ConvNdOptions<2>& o, int axis) {
   const int64_t k = (*o.kernel_size())[axis];
-  const int64_t p = (*c10::get<torch::ExpandingArray<2>>(o.padding()))[axis];
+  const int64_t p = (*get<torch::ExpandingArray<2>>(o.padding()))[axis];
   return (in + 2 * p - (*o.dilation())[axis] * (k - 1) - 1) / (*o.stride())[axis] + 1;
 }
 
@@ -232,7 +238,10 @@ std::vector<torch::Tensor> ResNetImpl::ForwardFolded(const torch::Tensor& x) con
 }
 
 void ResNetImpl::PrepareForInference() {
-  PrepareForInference(FastestConvLayout(conv1->weight.device()));
+  // MKL-DNN convolutions take float32 only; reduced precision runs channels-last.
+  const torch::Tensor& weight = conv1->weight;
+  PrepareForInference(weight.scalar_type() == torch::kFloat ? FastestConvLayout(weight.device())
+                                                            : ConvLayout::kChannelsLast);
 }
 
 void ResNetImpl::PrepareForInference(ConvLayout layout) {

@@ -1,8 +1,8 @@
 #include "model/encoder/bev_geometry.h"
 
-namespace mambabev {
+#include "model/attention/ms_deform_attn.h"
 
-namespace F = torch::nn::functional;
+namespace mambabev {
 
 torch::Tensor BevCellCentres(const ModelConfig& config, const torch::Device& device) {
   const auto opts = torch::TensorOptions().dtype(torch::kFloat32).device(device);
@@ -78,9 +78,7 @@ torch::Tensor AlignPreviousBev(const torch::Tensor& prev_bev, const torch::Tenso
   const torch::Tensor gy = (p_prev.select(-1, 1) - y_min) / y_span * 2.0 - 1.0;
   const torch::Tensor grid = torch::stack({gx, gy}, -1).view({batch, h, w, 2});
   const torch::Tensor image = prev_bev.transpose(1, 2).reshape({batch, channels, h, w});
-  const torch::Tensor sampled = F::grid_sample(
-      image, grid.to(prev_bev.scalar_type()),
-      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));
+  const torch::Tensor sampled = GridSampleBilinear(image, grid);
   // Bilinear sampling blends towards zero within half a cell of the edge; beyond the old grid the
   // result must be exactly zero.
   const torch::Tensor inside = (gx.abs() <= 1.0) & (gy.abs() <= 1.0);  // [B, HW]

@@ -2,6 +2,9 @@
 // Every record is printed to stdout as soon as it is measured, so a partial run is still useful.
 #pragma once
 
+#include <torch/cuda.h>
+#include <torch/torch.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -19,6 +22,17 @@ struct BenchContext {
   bool quick = true;    // the default suite; false adds the slow measurements (base preset, L=40000)
   std::vector<int64_t> batch_sizes = {1};
   std::vector<std::string> presets = {"small", "tiny"};
+  torch::Device device = torch::kCPU;      // where the suites run
+  torch::ScalarType dtype = torch::kFloat;  // the networks' weights and activations
+
+  // Waits for the device's queued work (CUDA kernels run asynchronously); no-op on CPU.
+  void Synchronize() const {
+    if (device.is_cuda()) torch::cuda::synchronize(device.index());
+  }
+  // The dtype as the records name it.
+  std::string dtype_name() const {
+    return dtype == torch::kHalf ? "float16" : dtype == torch::kBFloat16 ? "bfloat16" : "float32";
+  }
 };
 
 // Runs fn once to warm up, then `repeats` times; returns the median in milliseconds.
@@ -33,6 +47,16 @@ inline double MedianMs(const std::function<void()>& fn, int repeats) {
   }
   std::sort(ms.begin(), ms.end());
   return ms[ms.size() / 2];
+}
+
+// MedianMs of fn up to the end of the work it queued on ctx.device.
+inline double DeviceMedianMs(const BenchContext& ctx, const std::function<void()>& fn, int repeats) {
+  return MedianMs(
+      [&] {
+        fn();
+        ctx.Synchronize();
+      },
+      repeats);
 }
 
 // One JSON record: {"bench": name, field: value, ...}. Values are numbers or strings.

@@ -1,5 +1,5 @@
-// Whole-model forward latency per preset and batch size (eval mode, no grad, BN folded),
-// on the nuScenes-like rig so spatial cross-attention samples realistic pillar hits. For every
+// Whole-model forward latency per preset and batch size (eval mode, no grad, BN folded), on
+// ctx.device with weights, images and the previous map in ctx.dtype, on the nuScenes-like rig so spatial cross-attention samples realistic pillar hits. For every
 // "<p>-e2e" preset measured next to "<p>", one more record gives the cost of the motion and
 // planning heads as the ratio of the two medians (same run, same batch).
 #include <torch/torch.h>
@@ -15,6 +15,7 @@ namespace mambabev::bench {
 
 namespace {
 
+// On the CPU in float32; ToDevice moves it.
 BatchInput RigBatch(const ModelConfig& c, int64_t batch, bool with_history) {
   BatchInput in = ZeroBatchInput(c, batch, torch::kCPU);
   in.images = torch::randn_like(in.images);
@@ -28,6 +29,18 @@ BatchInput RigBatch(const ModelConfig& c, int64_t batch, bool with_history) {
   in.prev_bev = torch::randn_like(in.prev_bev);
   in.has_prev.fill_(with_history);
   return in;
+}
+
+// Images and the previous map in the model's dtype, the geometry in float32 (BatchInput).
+BatchInput ToDevice(const BatchInput& in, const BenchContext& ctx) {
+  BatchInput out;
+  out.images = in.images.to(ctx.device, ctx.dtype);
+  out.ego2img = in.ego2img.to(ctx.device);
+  out.can_bus = in.can_bus.to(ctx.device);
+  out.cur_to_prev = in.cur_to_prev.to(ctx.device);
+  out.prev_bev = in.prev_bev.to(ctx.device, ctx.dtype);
+  out.has_prev = in.has_prev.to(ctx.device);
+  return out;
 }
 
 constexpr char kEndToEndSuffix[] = "-e2e";
@@ -58,17 +71,21 @@ void RunForwardSuite(const BenchContext& ctx) {
     const ModelConfig c = Preset(preset);
     torch::manual_seed(0);
     MambaBEV model(c);
+    model->to(ctx.device, ctx.dtype);
     model->eval();
     model->PrepareForInference();
     torch::NoGradGuard no_grad;
     for (int64_t batch : ctx.batch_sizes) {
-      const BatchInput in = RigBatch(c, batch, /*with_history=*/true);
-      const int repeats = preset.rfind("base", 0) == 0 ? 1 : ctx.repeats;
-      const double ms = MedianMs([&] { model->forward(in); }, repeats);
+      const BatchInput in = ToDevice(RigBatch(c, batch, /*with_history=*/true), ctx);
+      // The base preset on a CPU takes minutes per call.
+      const int repeats = preset.rfind("base", 0) == 0 && ctx.device.is_cpu() ? 1 : ctx.repeats;
+      const double ms = DeviceMedianMs(ctx, [&] { model->forward(in); }, repeats);
       medians[{preset, batch}] = ms;
       Record("forward")
           .Add("preset", preset)
           .Add("batch", batch)
+          .Add("device", ctx.device.str())
+          .Add("dtype", ctx.dtype_name())
           .Add("threads", ctx.threads)
           .Add("repeats", repeats)
           .Add("forward_ms", ms)

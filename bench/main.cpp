@@ -3,7 +3,9 @@
 //   --full                              adds base preset and L = 40000
 //   --suite=mamba2|backbone|forward     run one suite (repeatable)
 //   --presets=small,tiny,base  --batch_sizes=1,2  --threads=N  --repeats=N
+//   --device=cpu|cuda|cuda:N  --dtype=float32|float16|bfloat16 (float16: CUDA only)
 #include <ATen/Parallel.h>
+#include <torch/cuda.h>
 
 #include <cstdlib>
 #include <iostream>
@@ -31,7 +33,15 @@ std::vector<std::string> SplitCsv(const std::string& s) {
 
 constexpr const char* kUsage =
     "usage: mambabev-bench [--full] [--suite=mamba2|backbone|forward]... "
-    "[--presets=a,b] [--batch_sizes=1,2] [--threads=N] [--repeats=N]\n";
+    "[--presets=a,b] [--batch_sizes=1,2] [--threads=N] [--repeats=N]\n"
+    "                      [--device=cpu|cuda|cuda:N] [--dtype=float32|float16|bfloat16]\n";
+
+torch::ScalarType ParseDtype(const std::string& name) {
+  if (name == "float32") return torch::kFloat;
+  if (name == "float16") return torch::kHalf;
+  if (name == "bfloat16") return torch::kBFloat16;
+  throw std::invalid_argument(name);
+}
 
 [[noreturn]] void Usage(const std::string& bad) {
   std::cerr << "mambabev-bench: unknown or malformed argument '" << bad << "'\n"
@@ -73,17 +83,33 @@ int main(int argc, char** argv) {
         ctx.threads = std::stoi(v);
       } else if (const char* v = value("--repeats")) {
         ctx.repeats = std::stoi(v);
+      } else if (const char* v = value("--device")) {
+        ctx.device = torch::Device(v);
+      } else if (const char* v = value("--dtype")) {
+        ctx.dtype = ParseDtype(v);
       } else {
         Usage(arg);
       }
-    } catch (const std::logic_error&) {
+    } catch (const std::exception&) {  // std::stoi's and torch::Device's parse errors
       Usage(arg);
     }
   }
   if (ctx.threads <= 0 || ctx.repeats <= 0) Usage("--threads/--repeats must be positive");
+  if (ctx.device.is_cuda() && !torch::cuda::is_available()) {
+    std::cerr << "mambabev-bench: --device=" << ctx.device
+              << " but this LibTorch sees no CUDA device\n";
+    return 2;
+  }
+  if (!ctx.device.is_cpu() && !ctx.device.is_cuda()) Usage("--device must be cpu or cuda[:N]");
+  if (ctx.dtype == torch::kHalf && !ctx.device.is_cuda()) {
+    std::cerr << "mambabev-bench: --dtype=float16 needs --device=cuda (this CPU LibTorch has no "
+                 "float16 kernels; use bfloat16)\n";
+    return 2;
+  }
   at::set_num_threads(ctx.threads);
   Record("config").Add("threads", ctx.threads).Add("repeats", ctx.repeats)
-      .Add("quick", ctx.quick ? "yes" : "no").Print();
+      .Add("quick", ctx.quick ? "yes" : "no").Add("device", ctx.device.str())
+      .Add("dtype", ctx.dtype_name()).Print();
   if (suites.empty()) suites = {"mamba2", "backbone", "forward"};
   if (suites.count("mamba2")) RunMamba2Suite(ctx);
   if (suites.count("backbone")) RunBackboneSuite(ctx);

@@ -1,6 +1,8 @@
 // RunMamba2Suite: the selective scan (sequential reference vs the fused CPU kernel, and fused vs
 // the chunked SSD) and the whole Mamba2 block, at the shapes of TemporalMamba on the tiny preset
 // (d_model 256: 8 heads x headdim 64, d_state 128, one group; L = 2500 = 50 x 50 BEV cells).
+// On CUDA the fast scan is the chunked SSD (the fused kernel is CPU code) and the block runs in
+// ctx.dtype; the scan's inputs stay float32 (it computes in float32 whatever it is given).
 #include <cmath>
 #include <vector>
 
@@ -16,6 +18,10 @@ constexpr int64_t kLongLength = 40000;
 
 struct ScanInputs {
   torch::Tensor x, dt, A, Bm, Cm, D;
+
+  ScanInputs To(const torch::Device& device) const {
+    return {x.to(device), dt.to(device), A.to(device), Bm.to(device), Cm.to(device), D.to(device)};
+  }
 };
 
 // Inputs with the statistics of a freshly initialised block: dt log-uniform in [1e-3, 0.1],
@@ -37,12 +43,27 @@ double MaxAbsDiff(const torch::Tensor& a, const torch::Tensor& b) {
 }
 
 void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
-  const ScanInputs in = MakeScanInputs(length, c);
+  const ScanInputs in = MakeScanInputs(length, c).To(ctx.device);
   torch::Tensor seq, fused, chunked;
   // The reference is slow (one tensor op per step); at L = 40000 it is timed once.
   const int seq_repeats = length >= kLongLength ? 1 : std::min(ctx.repeats, 3);
-  const double seq_ms = MedianMs(
-      [&] { seq = SsdScanSequential(in.x, in.dt, in.A, in.Bm, in.Cm, in.D); }, seq_repeats);
+  const double seq_ms = DeviceMedianMs(
+      ctx, [&] { seq = SsdScanSequential(in.x, in.dt, in.A, in.Bm, in.Cm, in.D); }, seq_repeats);
+  const double chunked_ms = DeviceMedianMs(
+      ctx, [&] { chunked = SsdScanChunked(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
+      ctx.repeats);
+  if (!ctx.device.is_cpu()) {
+    Record("mamba2_scan")
+        .Add("L", length)
+        .Add("device", ctx.device.str())
+        .Add("sequential_ms", seq_ms)
+        .Add("fast_ms", chunked_ms)
+        .Add("fast", "chunked")
+        .Add("speedup", seq_ms / chunked_ms)
+        .Add("max_abs_diff", MaxAbsDiff(chunked, seq))
+        .Print();
+    return;
+  }
   const double fused_ms =
       MedianMs([&] { fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
                ctx.repeats);
@@ -54,9 +75,6 @@ void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
       .Add("speedup", seq_ms / fused_ms)
       .Add("max_abs_diff", MaxAbsDiff(fused, seq))
       .Print();
-  const double chunked_ms = MedianMs(
-      [&] { chunked = SsdScanChunked(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
-      ctx.repeats);
   Record("mamba2_scan_paths")
       .Add("L", length)
       .Add("chunk_size", c.chunk_size)
@@ -71,13 +89,16 @@ void BenchBlock(const BenchContext& ctx, int64_t length, ScanPath path, const ch
   Mamba2Config c;
   c.scan = path;
   Mamba2 block(kDModel, c);
+  block->to(ctx.device, ctx.dtype);
   block->eval();
-  const torch::Tensor x = torch::randn({kBatch, length, kDModel});
-  const double block_ms = MedianMs([&] { block(x); }, ctx.repeats);
+  const torch::Tensor x = torch::randn({kBatch, length, kDModel}).to(ctx.device, ctx.dtype);
+  const double block_ms = DeviceMedianMs(ctx, [&] { block(x); }, ctx.repeats);
   Record("mamba2_block")
       .Add("L", length)
       .Add("d_model", kDModel)
       .Add("batch", kBatch)
+      .Add("device", ctx.device.str())
+      .Add("dtype", ctx.dtype_name())
       .Add("block_ms", block_ms)
       .Add("scan", scan_name)
       .Print();
@@ -92,7 +113,7 @@ void RunMamba2Suite(const BenchContext& ctx) {
   if (!ctx.quick) lengths.push_back(kLongLength);
   for (int64_t length : lengths) {
     BenchScan(ctx, length, Mamba2Config{});
-    BenchBlock(ctx, length, ScanPath::kFused, "fused");
+    if (ctx.device.is_cpu()) BenchBlock(ctx, length, ScanPath::kFused, "fused");
     BenchBlock(ctx, length, ScanPath::kChunked, "chunked");
   }
 }

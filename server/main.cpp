@@ -37,6 +37,8 @@ ABSL_FLAG(std::string, config, "", "model config JSON file (overrides --preset)"
 ABSL_FLAG(std::string, weights, "", "safetensors weights; empty: seeded random weights");
 ABSL_FLAG(uint64_t, seed, 0, "seed of the random weights when --weights is empty");
 ABSL_FLAG(std::string, device, "cpu", "LibTorch device: cpu, cuda, cuda:N");
+ABSL_FLAG(std::string, dtype, "float32",
+          "network precision: float32, float16 (CUDA only) or bfloat16");
 ABSL_FLAG(int, threads, 0, "LibTorch intra-op threads; 0: all cores");
 ABSL_FLAG(int, preprocess_threads, 2, "threads decoding and normalising images");
 ABSL_FLAG(int, max_batch_size, 4, "most frames per inference batch");
@@ -172,6 +174,7 @@ absl::Status LoadAndAttach(MambaBevServer& server) {
     MambaBevModelOptions model_options;
     model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
     model_options.device = absl::GetFlag(FLAGS_device);
+    model_options.dtype = absl::GetFlag(FLAGS_dtype);
     absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
         MambaBevInferenceModel::Create(*std::move(loaded), model_options);
     if (!model.ok()) return model.status();

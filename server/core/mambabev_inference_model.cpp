@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <optional>
+#include <string>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -34,6 +35,19 @@ Detections OnCpu(const Detections& d) {
   return out;
 }
 
+absl::StatusOr<torch::ScalarType> ParseDtype(const std::string& name, const torch::Device& device) {
+  if (name == "float32") return torch::kFloat;
+  if (name == "bfloat16") return torch::kBFloat16;
+  if (name == "float16") {
+    if (device.is_cuda()) return torch::kHalf;
+    return absl::InvalidArgumentError(
+        "dtype: float16 needs a CUDA device (this CPU LibTorch has no float16 kernels; bfloat16 runs "
+        "on the CPU)");
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("dtype: \"", name, "\" is not one of float32, float16, bfloat16"));
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::Create(
@@ -52,13 +66,16 @@ absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::
   if (device->is_cuda() && !torch::cuda::is_available()) {
     return absl::UnavailableError(absl::StrCat("device ", options.device, ": CUDA is not available"));
   }
+  const absl::StatusOr<torch::ScalarType> dtype = ParseDtype(options.dtype, *device);
+  if (!dtype.ok()) return dtype.status();
   const int threads = options.intra_op_threads > 0
                           ? options.intra_op_threads
                           : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   at::set_num_threads(threads);
-  model.network->to(*device);
+  model.network->to(*device, *dtype);
   model.network->PrepareForInference();
-  return std::unique_ptr<MambaBevInferenceModel>(new MambaBevInferenceModel(std::move(model), *device));
+  return std::unique_ptr<MambaBevInferenceModel>(
+      new MambaBevInferenceModel(std::move(model), *device, *dtype));
 }
 
 BatchInput MambaBevInferenceModel::Stack(const std::vector<ModelSample>& batch) const {
@@ -71,12 +88,13 @@ BatchInput MambaBevInferenceModel::Stack(const std::vector<ModelSample>& batch) 
     can.push_back(torch::tensor(std::vector<float>(s.can_bus.begin(), s.can_bus.end())));
     motion.push_back(Mat4Tensor(s.cur_to_prev));
     has_prev.push_back(s.prev_bev.defined() ? 1 : 0);
-    prev.push_back(s.prev_bev.defined() ? s.prev_bev.to(device_)
-                                        : torch::zeros({c.bev_h * c.bev_w, c.embed_dims},
-                                                       torch::TensorOptions().device(device_)));
+    prev.push_back(s.prev_bev.defined()
+                       ? s.prev_bev.to(device_, dtype_)
+                       : torch::zeros({c.bev_h * c.bev_w, c.embed_dims},
+                                      torch::TensorOptions().device(device_).dtype(dtype_)));
   }
   BatchInput in;
-  in.images = torch::stack(images).to(device_);
+  in.images = torch::stack(images).to(device_, dtype_);
   in.ego2img = torch::stack(ego2img).to(device_);
   in.can_bus = torch::stack(can).to(device_);
   in.cur_to_prev = torch::stack(motion).to(device_);
@@ -96,7 +114,8 @@ absl::StatusOr<std::vector<ModelResult>> MambaBevInferenceModel::Run(
     std::vector<ModelResult> results(batch.size());
     for (size_t i = 0; i < batch.size(); ++i) {
       results[i].detections = OnCpu(out.detections[i]);
-      results[i].bev = out.bev[static_cast<int64_t>(i)].clone();
+      results[i].bev = out.bev[static_cast<int64_t>(i)].to(torch::kFloat32, /*non_blocking=*/false,
+                                                           /*copy=*/true);
       if (out.plan.defined()) results[i].plan = out.plan[static_cast<int64_t>(i)].to(torch::kCPU, torch::kFloat32);
       results[i].future_step_us = future_step_us;
     }

@@ -1,9 +1,10 @@
 // The real InferenceModel: MambaBEV under inference mode on one device.
 //
 // Run() stacks the samples into a BatchInput (prev_bev zeros and has_prev false where a sample
-// has no history), moves it to the device, runs forward() under c10::InferenceMode, and returns
-// per sample the decoded detections (CPU) and a copy of its BEV map (on the device, owning its
-// storage, usable outside inference mode). Any exception becomes INTERNAL.
+// has no history), moves it to the device (images and previous maps in the network's dtype),
+// runs forward() under c10::InferenceMode, and returns per sample the decoded detections (CPU)
+// and a float32 copy of its BEV map (on the device, owning its storage, usable outside inference
+// mode). Any exception becomes INTERNAL.
 //
 // Threading: Run() from one thread at a time (the inference worker).
 #pragma once
@@ -23,24 +24,28 @@ struct MambaBevModelOptions {
   int intra_op_threads = 0;
   // Device the network runs on ("cpu", "cuda", "cuda:1").
   std::string device = "cpu";
+  // The network's weights and activations: "float32", "float16" (CUDA only: this CPU LibTorch
+  // has no float16 kernels) or "bfloat16". Detections are decoded in float32 whatever it is.
+  std::string dtype = "float32";
 };
 
 class MambaBevInferenceModel : public InferenceModel {
  public:
-  // Moves `model` to the device and sets the thread count. INVALID_ARGUMENT for a bad option or
-  // device string; UNAVAILABLE when the device does not exist.
+  // Moves `model` to the device and dtype and sets the thread count. INVALID_ARGUMENT for a bad
+  // option, device string or dtype (float16 off CUDA); UNAVAILABLE when the device does not exist.
   static absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> Create(
       LoadedModel model, const MambaBevModelOptions& options);
 
   absl::StatusOr<std::vector<ModelResult>> Run(const std::vector<ModelSample>& batch) override;
 
  private:
-  MambaBevInferenceModel(LoadedModel model, torch::Device device)
-      : model_(std::move(model)), device_(device) {}
+  MambaBevInferenceModel(LoadedModel model, torch::Device device, torch::ScalarType dtype)
+      : model_(std::move(model)), device_(device), dtype_(dtype) {}
   BatchInput Stack(const std::vector<ModelSample>& batch) const;
 
   LoadedModel model_;
   torch::Device device_;
+  torch::ScalarType dtype_;
 };
 
 }  // namespace mambabev::server

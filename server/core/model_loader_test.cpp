@@ -141,5 +141,42 @@ TEST(ModelLoaderTest, SmallPresetServesFramesThroughTheBatcher) {
   EXPECT_EQ(s.state_bytes, 20 * 20 * 64 * 4);
 }
 
+// --dtype: the same weights served in bfloat16 give float32 BEV maps close to float32 serving's
+// (the session store's contract); float16 off CUDA and unknown names are refused.
+TEST(MambaBevInferenceModel, ServesInReducedPrecisionAndRefusesWhatCannotRun) {
+  ModelLoaderOptions o;
+  o.preset = "small";
+  o.seed = 3;
+  const ModelConfig config = LoadModel(o).value().config;
+  auto full = MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cpu", "float32"}).value();
+  auto reduced = MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cpu", "bfloat16"}).value();
+
+  torch::manual_seed(11);
+  ModelSample sample;
+  sample.session_id = "scene";
+  sample.images = torch::randn({config.num_cameras, 3, config.image_height, config.image_width});
+  sample.ego2img = torch::eye(4).expand({config.num_cameras, 4, 4}).clone();
+  sample.prev_bev = torch::randn({config.bev_h * config.bev_w, config.embed_dims});
+  const ModelResult want = full->Run({sample}).value()[0];
+  const ModelResult got = reduced->Run({sample}).value()[0];
+  EXPECT_EQ(got.bev.scalar_type(), torch::kFloat32);
+  EXPECT_EQ(got.detections.boxes.scalar_type(), torch::kFloat32);
+  EXPECT_EQ(got.detections.boxes.size(0), want.detections.boxes.size(0));
+  const double relative = ((got.bev - want.bev).norm() / want.bev.norm()).item<double>();
+  EXPECT_LT(relative, 0.1);
+  EXPECT_GT(relative, 0.0);  // it did run in bfloat16
+
+  const absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> half =
+      MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cpu", "float16"});
+  EXPECT_EQ(half.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(half.status().message().find("float16 needs a CUDA device"), std::string::npos)
+      << half.status();
+  const absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> unknown =
+      MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cpu", "float64"});
+  EXPECT_EQ(unknown.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(unknown.status().message().find("\"float64\" is not one of"), std::string::npos)
+      << unknown.status();
+}
+
 }  // namespace
 }  // namespace mambabev::server

@@ -7,9 +7,10 @@
 #   [SEED=1] tools/train_default.sh [OUT=build/train] [RUN...]
 #
 # RUN: default (the model/default run: the small preset with a 32x32 BEV and 0.1 TemporalMamba
-# dropout), no_temporal (the same without temporal fusion) and bev50 (the same with a 50x50 BEV);
-# small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its variants
-# small_dropout01, small_no_temporal, small_one_direction, small_concat. None: all eight.
+# dropout), no_temporal (the same without temporal fusion), bev50 (the same with a 50x50 BEV),
+# stride8 (the same reading the backbone's stride-8 stage 2 instead of stage 3) and
+# stride8_bev50 (both); small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its
+# variants small_dropout01, small_no_temporal, small_one_direction, small_concat. None: all ten.
 # Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/} (with SEED
 # other than 1: OUT/runs/RUN_seedSEED/). The default run's last checkpoint (config.json,
 # model.safetensors) is what model/default holds.
@@ -19,7 +20,8 @@ out=${1:-build/train}
 shift || true
 runs=("$@")
 [ ${#runs[@]} -gt 0 ] ||
-  runs=(default no_temporal bev50 small small_dropout01 small_no_temporal small_one_direction small_concat)
+  runs=(default no_temporal bev50 stride8 stride8_bev50 small small_dropout01 small_no_temporal
+        small_one_direction small_concat)
 seed=${SEED:-1}
 
 cmake --build build --target mambabev-scene mambabev-train >/dev/null
@@ -35,6 +37,8 @@ config() { echo "$2" > "$out/configs/$1.json"; }
 config default '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1}'
 config no_temporal '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_fusion": false}'
 config bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1}'
+config stride8 '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
+config stride8_bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
 config small '{"preset": "small"}'
 config small_dropout01 '{"preset": "small", "temporal_dropout": 0.1}'
 config small_no_temporal '{"preset": "small", "temporal_fusion": false}'

@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "tools/eval/detection_eval.h"
 #include "tools/eval/detection_input.h"
+#include "tools/scene/attributes.h"
 #include "tools/scene/box_util.h"
 #include "tools/scene/geometry.h"
 #include "tools/scene/scene_io.h"

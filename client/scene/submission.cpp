@@ -3,6 +3,7 @@
 #include <cmath>
 #include <fstream>
 
+#include "tools/scene/attributes.h"
 #include "tools/scene/box_util.h"
 
 namespace mambabev::client {

@@ -7,6 +7,7 @@
 
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
+#include "tools/scene/attributes.h"
 
 namespace mambabev::server {
 
@@ -36,20 +37,6 @@ std::vector<TrajectoryPoint> ToPoints(const at::TensorAccessor<double, 2>& xy, b
 }
 
 }  // namespace
-
-std::string DefaultAttribute(const std::string& class_name, double speed_mps) {
-  const bool moving = speed_mps > kMovingSpeedMps;
-  if (class_name == "car" || class_name == "truck" || class_name == "trailer" ||
-      class_name == "construction_vehicle") {
-    return moving ? "vehicle.moving" : "vehicle.parked";
-  }
-  if (class_name == "bus") return moving ? "vehicle.moving" : "vehicle.stopped";
-  if (class_name == "pedestrian") return moving ? "pedestrian.moving" : "pedestrian.standing";
-  if (class_name == "bicycle" || class_name == "motorcycle") {
-    return moving ? "cycle.with_rider" : "cycle.without_rider";
-  }
-  return "";
-}
 
 Box3d BoxToGlobal(const Box3d& ego_box, const Pose& ego_pose) {
   const Mat4 m = PoseMatrix(ego_pose);
@@ -93,7 +80,7 @@ std::vector<Detection> ToFrameDetections(const Detections& detections, const Fra
     d.ego.size = {b[i][3], b[i][4], b[i][5]};
     d.ego.yaw = b[i][6];
     d.ego.velocity = {b[i][7], b[i][8]};
-    d.attribute = DefaultAttribute(d.class_name, std::hypot(b[i][7], b[i][8]));
+    d.attribute = DefaultAttributeName(d.class_name, std::hypot(b[i][7], b[i][8]));
     if (options.want_global) d.global = BoxToGlobal(d.ego, ego_pose);
     if (forecasts) {
       const auto m = modes.accessor<double, 4>();

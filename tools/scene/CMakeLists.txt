@@ -5,6 +5,7 @@ find_package(nlohmann_json 3.9 REQUIRED)
 find_package(absl REQUIRED)
 
 add_library(mambabev_scene STATIC
+  attributes.cpp
   box_util.cpp
   geometry.cpp
   json_cursor.cpp

@@ -18,10 +18,4 @@ namespace mambabev {
 GroundTruthBox BoxFromEgo(const Pose& ego_pose, const Vec3& center_ego, const Vec3& size_wlh,
                           double yaw_ego, const Vec2& velocity_ego);
 
-// The attribute the devkit's conventions assign from the class and speed (m/s): above 0.2 m/s
-// vehicle.moving / pedestrian.moving / cycle.with_rider, otherwise vehicle.parked (bus:
-// vehicle.stopped) / pedestrian.standing / cycle.without_rider; "" for barrier and traffic_cone
-// (and for unknown classes).
-std::string DefaultAttributeName(const std::string& class_name, double speed_mps);
-
 }  // namespace mambabev

@@ -1,4 +1,5 @@
 #include "tools/scene/box_util.h"
+#include "tools/scene/attributes.h"
 
 #include <gtest/gtest.h>
 
@@ -48,17 +49,6 @@ TEST(BoxFromEgoTest, PassesSceneValidation) {
   f.ground_truth = gt;
   s.frames = {f};
   EXPECT_TRUE(ValidateScene(s, "/nonexistent", {/*check_images=*/false}).ok());
-}
-
-TEST(DefaultAttributeNameTest, FollowsTheDevkitConvention) {
-  EXPECT_EQ(DefaultAttributeName("car", 0.2), "vehicle.parked");
-  EXPECT_EQ(DefaultAttributeName("car", 0.21), "vehicle.moving");
-  EXPECT_EQ(DefaultAttributeName("bus", 0.0), "vehicle.stopped");
-  EXPECT_EQ(DefaultAttributeName("pedestrian", 1.0), "pedestrian.moving");
-  EXPECT_EQ(DefaultAttributeName("bicycle", 0.1), "cycle.without_rider");
-  EXPECT_EQ(DefaultAttributeName("motorcycle", 5.0), "cycle.with_rider");
-  EXPECT_EQ(DefaultAttributeName("barrier", 5.0), "");
-  EXPECT_EQ(DefaultAttributeName("traffic_cone", 0.0), "");
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "tools/scene/attributes.h"
 #include "tools/scene/box_util.h"
 #include "tools/scene/scene_io.h"
 #include "tools/scene/status_macros.h"

@@ -8,6 +8,7 @@
 #include <map>
 #include <sstream>
 
+#include "tools/scene/attributes.h"
 #include "tools/scene/box_util.h"
 #include "tools/scene/scene_io.h"
 #include "tools/synth/rigid.h"

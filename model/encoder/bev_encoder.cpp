@@ -2,19 +2,6 @@
 
 namespace mambabev {
 
-FeedForwardImpl::FeedForwardImpl(int64_t embed_dims, int64_t ffn_dims, double dropout) {
-  auto layers = register_module("layers", std::make_shared<torch::nn::Module>());
-  expand = layers->register_module(
-      "0", torch::nn::Sequential(torch::nn::Linear(embed_dims, ffn_dims), torch::nn::ReLU(),
-                                 torch::nn::Dropout(dropout)));
-  reduce = layers->register_module("1", torch::nn::Linear(ffn_dims, embed_dims));
-  dropout_ = layers->register_module("2", torch::nn::Dropout(dropout));
-}
-
-torch::Tensor FeedForwardImpl::forward(const torch::Tensor& x) {
-  return x + dropout_(reduce(expand->forward(x)));
-}
-
 EncoderLayerImpl::EncoderLayerImpl(const ModelConfig& config, int64_t levels) {
   const int64_t c = config.embed_dims;
   auto attentions = register_module("attentions", std::make_shared<torch::nn::Module>());
@@ -27,7 +14,7 @@ EncoderLayerImpl::EncoderLayerImpl(const ModelConfig& config, int64_t levels) {
   spatial = attentions->register_module("1", SpatialCrossAttention(config, levels));
   norm_spatial = norms->register_module("1", layer_norm());
   norm_ffn = norms->register_module("2", layer_norm());
-  ffns->push_back(FeedForward(c, config.ffn_dims, config.dropout));
+  ffns->push_back(FeedForward(c, config.ffn_dims, config.dropout, /*xavier_init=*/false));
   register_module("ffns", ffns);
 }
 

@@ -7,25 +7,12 @@
 #include <torch/torch.h>
 
 #include "model/core/config.h"
+#include "model/core/feed_forward.h"
 #include "model/encoder/bev_geometry.h"
 #include "model/encoder/spatial_cross_attention.h"
 #include "model/encoder/temporal_mamba.h"
 
 namespace mambabev {
-
-// BEVFormer/mmcv FFN: layers.0 = (Linear C->F, ReLU, Dropout), layers.1 = Linear F->C,
-// layers.2 = Dropout; output = input + FFN(input).
-class FeedForwardImpl : public torch::nn::Module {
- public:
-  FeedForwardImpl(int64_t embed_dims, int64_t ffn_dims, double dropout);
-  torch::Tensor forward(const torch::Tensor& x);
-
- private:
-  torch::nn::Sequential expand{nullptr};  // layers.0
-  torch::nn::Linear reduce{nullptr};      // layers.1
-  torch::nn::Dropout dropout_{nullptr};   // layers.2
-};
-TORCH_MODULE(FeedForward);
 
 // Everything one encoder layer reads besides its query.
 struct EncoderContext {

@@ -119,27 +119,7 @@ torch::Tensor QueryMambaImpl::forward(const torch::Tensor& query, const torch::T
   return query + dropout->forward(mamba->forward(query + query_pos));
 }
 
-// ---- FFN, layer, decoder -------------------------------------------------------------------
-
-DecoderFfnImpl::DecoderFfnImpl(int64_t embed_dims, int64_t ffn_dims, double dropout_p) {
-  nn::Linear fc1(embed_dims, ffn_dims);
-  project = nn::Linear(ffn_dims, embed_dims);
-  {
-    torch::NoGradGuard no_grad;
-    nn::init::xavier_uniform_(fc1->weight);
-    nn::init::xavier_uniform_(project->weight);
-  }
-  expand = nn::Sequential(fc1, nn::ReLU(), nn::Dropout(dropout_p));
-  dropout = nn::Dropout(dropout_p);
-  layers->push_back(expand);
-  layers->push_back(project);
-  layers->push_back(dropout);
-  register_module("layers", layers);
-}
-
-torch::Tensor DecoderFfnImpl::forward(const torch::Tensor& x) {
-  return x + dropout->forward(project->forward(expand->forward(x)));
-}
+// ---- layer, decoder -----------------------------------------------------------------------------
 
 DecoderLayerImpl::DecoderLayerImpl(const ModelConfig& config) {
   const int64_t c = config.embed_dims;
@@ -153,7 +133,7 @@ DecoderLayerImpl::DecoderLayerImpl(const ModelConfig& config) {
   cross_attn = CustomMSDeformableAttention(c, config.decoder_heads, config.decoder_points,
                                            config.dropout);
   attentions->push_back(cross_attn);
-  ffn = DecoderFfn(c, config.ffn_dims, config.dropout);
+  ffn = FeedForward(c, config.ffn_dims, config.dropout, /*xavier_init=*/true);
   ffns->push_back(ffn);
   for (int i = 0; i < 3; ++i) norms->push_back(nn::LayerNorm(nn::LayerNormOptions({c})));
   register_module("attentions", attentions);

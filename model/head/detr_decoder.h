@@ -29,6 +29,7 @@
 #include <torch/torch.h>
 
 #include "model/core/config.h"
+#include "model/core/feed_forward.h"
 #include "model/mamba2/mamba2.h"
 
 namespace mambabev {
@@ -92,22 +93,6 @@ class QueryMambaImpl : public torch::nn::Module {
 };
 TORCH_MODULE(QueryMamba);
 
-// mmcv FFN: out = x + dropout(project(expand(x))), expand = [Linear(C, F), ReLU, Dropout],
-// project = Linear(F, C). Registered as the list `layers` = [expand, project, dropout] so the
-// parameter names are layers.0.0.* and layers.1.* (mmcv's nested Sequential; LibTorch cannot
-// nest Sequentials, hence the list).
-class DecoderFfnImpl : public torch::nn::Module {
- public:
-  DecoderFfnImpl(int64_t embed_dims, int64_t ffn_dims, double dropout);
-  torch::Tensor forward(const torch::Tensor& x);
-
-  torch::nn::ModuleList layers;
-  torch::nn::Sequential expand{nullptr};
-  torch::nn::Linear project{nullptr};
-  torch::nn::Dropout dropout{nullptr};
-};
-TORCH_MODULE(DecoderFfn);
-
 // One decoder layer built from config (embed_dims, ffn_dims, decoder_heads, decoder_points,
 // dropout, query_interaction, mamba). Exactly one of self_attn / query_mamba is non-null,
 // per config.query_interaction; it is registered as attentions.0. Initialisation as BEVFormer's
@@ -127,7 +112,7 @@ class DecoderLayerImpl : public torch::nn::Module {
   QuerySelfAttention self_attn{nullptr};
   QueryMamba query_mamba{nullptr};
   CustomMSDeformableAttention cross_attn{nullptr};
-  DecoderFfn ffn{nullptr};
+  FeedForward ffn{nullptr};
 };
 TORCH_MODULE(DecoderLayer);
 

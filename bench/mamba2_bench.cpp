@@ -42,6 +42,26 @@ double MaxAbsDiff(const torch::Tensor& a, const torch::Tensor& b) {
   return (a - b).abs().max().item<double>();
 }
 
+// The fast scan of a device (fused on a CPU, chunked elsewhere) against the reference.
+struct FastScan {
+  const char* name;
+  double ms;
+  double max_abs_diff;  // against the sequential reference
+};
+
+void PrintScanRecord(const BenchContext& ctx, int64_t length, double sequential_ms,
+                     const FastScan& fast) {
+  Record("mamba2_scan")
+      .Add("L", length)
+      .Add("device", ctx.device.str())
+      .Add("sequential_ms", sequential_ms)
+      .Add("fast_ms", fast.ms)
+      .Add("fast", fast.name)
+      .Add("speedup", sequential_ms / fast.ms)
+      .Add("max_abs_diff", fast.max_abs_diff)
+      .Print();
+}
+
 void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
   const ScanInputs in = MakeScanInputs(length, c).To(ctx.device);
   torch::Tensor seq, fused, chunked;
@@ -53,28 +73,13 @@ void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
       ctx, [&] { chunked = SsdScanChunked(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
       ctx.repeats);
   if (!ctx.device.is_cpu()) {
-    Record("mamba2_scan")
-        .Add("L", length)
-        .Add("device", ctx.device.str())
-        .Add("sequential_ms", seq_ms)
-        .Add("fast_ms", chunked_ms)
-        .Add("fast", "chunked")
-        .Add("speedup", seq_ms / chunked_ms)
-        .Add("max_abs_diff", MaxAbsDiff(chunked, seq))
-        .Print();
+    PrintScanRecord(ctx, length, seq_ms, {"chunked", chunked_ms, MaxAbsDiff(chunked, seq)});
     return;
   }
   const double fused_ms =
       MedianMs([&] { fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
                ctx.repeats);
-  Record("mamba2_scan")
-      .Add("L", length)
-      .Add("sequential_ms", seq_ms)
-      .Add("fast_ms", fused_ms)
-      .Add("fast", "fused")
-      .Add("speedup", seq_ms / fused_ms)
-      .Add("max_abs_diff", MaxAbsDiff(fused, seq))
-      .Print();
+  PrintScanRecord(ctx, length, seq_ms, {"fused", fused_ms, MaxAbsDiff(fused, seq)});
   Record("mamba2_scan_paths")
       .Add("L", length)
       .Add("chunk_size", c.chunk_size)

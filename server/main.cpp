@@ -115,7 +115,8 @@ void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
   const v1::ModelInfo& m = *server.model_info();
   std::fprintf(stderr,
                "mambabev-server listening on port %d\n"
-               "  model      %s, %d cameras (%s), input %dx%d (content %dx%d), BEV %dx%d x %d\n"
+               "  model      %s, %d cameras (%s), input %dx%d (content %dx%d), BEV %dx%d x %d, "
+               "on %s in %s\n"
                "  weights    %s%s\n"
                "  batching   max_batch_size=%d max_queue_delay_us=%lld max_queued_frames=%d "
                "per_session=%d preprocess_threads=%d\n"
@@ -127,6 +128,7 @@ void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
                server.port(), m.preset().c_str(), m.num_cameras(),
                absl::StrJoin(m.camera_names(), ",").c_str(), m.input_width(), m.input_height(),
                m.content_width(), m.content_height(), m.bev_w(), m.bev_h(), m.embed_dims(),
+               absl::GetFlag(FLAGS_device).c_str(), absl::GetFlag(FLAGS_dtype).c_str(),
                m.weights_id().c_str(),
                m.random_weights() ? "  (RANDOM weights: detections are meaningless)" : "",
                o.batcher.max_batch_size, static_cast<long long>(o.batcher.max_queue_delay_us),

@@ -7,6 +7,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
 add_library(mambabev_train STATIC
   checkpoint.cpp
+  cpu_autocast.cpp
   detection_loss.cpp
   detection_scoring.cpp
   detection_targets.cpp

@@ -27,7 +27,7 @@ constexpr char kUsage[] =
     "         [--steps=1000] [--batch=1] [--lr=2e-4] [--backbone_lr_mult=0.1] [--seed=0]\n"
     "         [--queue_length=3] [--warmup_iters=500] [--threads=0] [--checkpoint_every=500]\n"
     "         [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
-    "         [--eval_scenes=DIR[,DIR...]] [--eval_every=0]\n"
+    "         [--eval_scenes=DIR[,DIR...]] [--eval_every=0] [--autocast=float32|bfloat16]\n"
     "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
     "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/, and with\n"
     "--eval_scenes OUT/eval.csv (held-out mAP, NDS and TP errors every --eval_every steps and at the end).\n"
@@ -41,7 +41,7 @@ const std::set<std::string>& AllowedFlags() {
   static const auto* const kFlags = new std::set<std::string>{
       "scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed", "queue_length", "warmup_iters",
       "threads", "checkpoint_every", "log_every", "max_skipped_steps", "resume", "eval_scenes",
-      "eval_every"};
+      "eval_every", "autocast"};
   return *kFlags;
 }
 
@@ -109,6 +109,14 @@ absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
       ModelFromFlag(flags.count("preset") ? flags.at("preset") : "small");
   if (!model.ok()) return model.status();
   t.model = *model;
+  if (const auto it = flags.find("autocast"); it != flags.end()) {
+    if (it->second == "bfloat16") {
+      t.autocast = torch::kBFloat16;
+    } else if (it->second != "float32") {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--autocast must be float32 or bfloat16; was \"", it->second, "\""));
+    }
+  }
   for (absl::Status s :
        {ParseNumber(flags, "steps", &t.steps), ParseNumber(flags, "batch", &t.batch),
         ParseNumber(flags, "lr", &t.optimizer.lr),
@@ -256,7 +264,8 @@ int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::os
   out << "mambabev-train: preset " << run->trainer.model.name << ", steps "
       << (*trainer)->iteration() << " -> " << run->trainer.steps << ", batch "
       << run->trainer.batch << ", queue " << run->trainer.queue_length << ", "
-      << torch::get_num_threads() << " threads\n";
+      << torch::get_num_threads() << " threads"
+      << (run->trainer.autocast == torch::kBFloat16 ? ", bfloat16 autocast" : "") << "\n";
 
   std::error_code ec;
   std::filesystem::create_directories(run->out_dir, ec);

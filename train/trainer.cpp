@@ -5,6 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "tools/scene/status_macros.h"
 #include "tools/synth/rng.h"
+#include "train/cpu_autocast.h"
 
 namespace mambabev {
 namespace {
@@ -16,6 +17,18 @@ constexpr uint64_t kTorchStream = 3;  // torch's generator (dropout), per step
 
 uint64_t StreamSeed(uint64_t seed, uint64_t stream, int64_t index) {
   return DeriveSeed(DeriveSeed(seed, stream), static_cast<uint64_t>(index));
+}
+
+torch::Tensor Float32(const torch::Tensor& t) {
+  return t.defined() && t.is_floating_point() ? t.to(torch::kFloat32) : t;
+}
+
+// The outputs the losses read, in float32 (after an autocast forward some are bfloat16).
+BatchOutput OutputsInFloat32(BatchOutput out) {
+  for (torch::Tensor* t : {&out.bev, &out.cls_logits, &out.box_codes, &out.query_features,
+                           &out.motion_positions, &out.motion_logits, &out.plan})
+    *t = Float32(*t);
+  return out;
 }
 
 std::string Positive(const char* field, int64_t value) {
@@ -32,6 +45,8 @@ std::string TrainerOptions::Problem() const {
   if (max_skipped_steps < 0)
     return absl::StrCat("max_skipped_steps must be >= 0; was ", max_skipped_steps);
   if (std::string p = optimizer.Problem(); !p.empty()) return p;
+  if (autocast != torch::kFloat32 && autocast != torch::kBFloat16)
+    return absl::StrCat("autocast must be float32 or bfloat16; was ", c10::toString(autocast));
   if ((model.motion_head || model.planning_head) &&
       (model.future_steps != kSceneFutureSteps || model.future_step_s != kSceneFutureStepS)) {
     return absl::StrCat("the motion and planning heads train on scene futures of ",
@@ -98,12 +113,13 @@ std::vector<size_t> Trainer::BatchSamples(int64_t iteration) {
 absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
                                                   const std::vector<size_t>& queue) {
   torch::NoGradGuard no_grad;
+  const CpuAutocastScope autocast(options_.autocast);
   torch::Tensor bev;  // undefined: no previous map
   std::optional<size_t> previous;
   for (size_t k = 0; k + 1 < queue.size(); ++k) {
     MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input,
                                     dataset_->LoadFrame(sample.scene, queue[k], previous));
-    bev = model_->EncodeBev(StackFrames({input}, {bev}, options_.model))[0];
+    bev = Float32(model_->EncodeBev(StackFrames({input}, {bev}, options_.model))[0]);
     previous = queue[k];
   }
   return bev;
@@ -140,7 +156,10 @@ absl::StatusOr<StepReport> Trainer::Step() {
 
   model_->train();
   const BatchInput input = StackFrames(current, prev_bev, options_.model);
-  const BatchOutput out = model_->forward(input);
+  const BatchOutput out = [&] {
+    const CpuAutocastScope autocast(options_.autocast);
+    return OutputsInFloat32(model_->forward(input));
+  }();
   const DetectionLoss loss =
       ComputeDetectionLoss(out.cls_logits, out.box_codes, targets, options_.loss);
   torch::Tensor total = loss.total;

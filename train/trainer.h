@@ -13,6 +13,9 @@
 //      motion or planning head in the config, the heads run again on the training agents
 //      (end_to_end_loss.h: the last layer's matched queries and the top-scoring others) and their
 //      losses join the total; the forward pass's own run of the heads is not used.
+//   With TrainerOptions::autocast bfloat16, steps 2 and 3 run under CPU autocast, each pass in
+//   a scope of its own (a cast cached while gradients are off must not serve the pass that
+//   needs them), and their outputs are cast back to float32.
 //   4. A non-finite loss or gradient norm skips the update (counted, reported); otherwise
 //      gradients are clipped and AdamW steps with LearningRateAt(i).
 // The weights start from torch::manual_seed(seed). Every random draw of step i depends only on
@@ -57,6 +60,11 @@ struct TrainerOptions {
   LrScheduleOptions schedule;
   DetectionLossOptions loss;
   EndToEndLossOptions end_to_end_loss;  // used with config.motion_head / planning_head
+  // The forward passes' compute precision (history frames and the training batch): kFloat32, or
+  // kBFloat16 for LibTorch's CPU autocast (convolutions and matrix products in bfloat16, the
+  // precision-sensitive ops in float32). Weights, gradients, optimiser state, the network's
+  // outputs as the losses read them and the losses stay float32.
+  torch::ScalarType autocast = torch::kFloat32;
   // Steps skipped for a non-finite loss or gradient before training stops.
   int64_t max_skipped_steps = 10;
 

@@ -143,6 +143,46 @@ TEST_F(TrainerTest, DetectionPresetsHaveNoEndToEndParts) {
   EXPECT_EQ(r[0].loss_motion + r[0].loss_mode + r[0].loss_plan, 0.0);
 }
 
+// bfloat16 autocast: the first loss is float32's within bfloat16's rounding, training still
+// lowers the loss (gradients reach the float32 weights through the casts), and the temporal
+// queue's history frames and the end-to-end heads run under it.
+TEST_F(TrainerTest, BFloat16AutocastTracksFloat32AndStillLearns) {
+  TrainerOptions o = Options("one");
+  o.queue_length = 1;
+  o.optimizer.lr = 1e-3;
+  const std::vector<double> f32 = Losses(*Make(o), 1);
+  o.autocast = torch::kBFloat16;
+  const std::vector<double> bf16 = Losses(*Make(o), 20);
+  ASSERT_EQ(f32.size(), 1u);
+  ASSERT_EQ(bf16.size(), 20u);
+  EXPECT_NE(bf16.front(), f32.front());  // it did compute in bfloat16
+  EXPECT_NEAR(bf16.front(), f32.front(), 0.03 * f32.front());
+  EXPECT_LT(bf16.back(), 0.75 * bf16.front()) << "first " << bf16.front() << " last " << bf16.back();
+
+  TrainerOptions queued = Options("four", "small-e2e");
+  queued.autocast = torch::kBFloat16;
+  const std::vector<StepReport> r = Reports(*Make(queued), 2);
+  ASSERT_EQ(r.size(), 2u);
+  EXPECT_GT(r[0].history_frames + r[1].history_frames, 0);  // two distinct frames: one is not first
+  for (const StepReport& step : r) {
+    EXPECT_FALSE(step.skipped);
+    EXPECT_TRUE(std::isfinite(step.loss));
+    EXPECT_GT(step.loss_motion, 0.0);
+    EXPECT_GT(step.loss_plan, 0.0);
+  }
+}
+
+TEST_F(TrainerTest, CommandLineRefusesAnAutocastTypeItCannotRun) {
+  std::ostringstream ignored, usage;
+  EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
+                         "--out=" + (root_ / "autocast_run").string(), "--autocast=float16"},
+                        ignored, usage, /*terminal=*/false),
+            kTrainExitBadInput);
+  EXPECT_NE(usage.str().find("--autocast must be float32 or bfloat16; was \"float16\""),
+            std::string::npos)
+      << usage.str();
+}
+
 TEST_F(TrainerTest, EndToEndHeadsNeedTheSceneFutureSteps) {
   TrainerOptions o = Options("one", "small-e2e");
   o.model.future_steps = 4;

@@ -11,7 +11,10 @@
 // (its total minus inference), and the ratios to the bare loop: throughput / bare throughput at
 // the batch size the server reached, and at one session the latency added over a bare batch of
 // one. Both report the process's voluntary context switches per call / per frame (a bare call
-// whose OpenMP threads spin makes almost none; see openmp_pools.h).
+// whose OpenMP threads spin makes almost none; see openmp_pools.h). Server points also report
+// the CPU time the client's session threads spent per frame (serialising, sending, reading and
+// parsing over gRPC) and their share of the machine's cores: the client runs on the cores the
+// network uses, so that share is taken from the server's throughput.
 // Every point gets a server of its own, and the bare loop and the model loading run on threads
 // that exit, so that only the pool of the thread running the network exists at a time
 // (openmp_pools.h: a second OpenMP pool makes the running one sleep at every barrier).
@@ -19,6 +22,7 @@
 // decoding (measured by mambabev-bench-preprocess) is not part of the comparison; every frame is
 // made before its session's timed part starts, so making them is not either.
 #include <sys/resource.h>
+#include <time.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -65,6 +69,13 @@ long VoluntarySwitches() {
   struct rusage usage = {};
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_nvcsw;
+}
+
+// CPU time of the calling thread so far, ms.
+double ThreadCpuMs() {
+  timespec t = {};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return 1e3 * static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_nsec);
 }
 
 double Percentile(std::vector<double> values, double q) {
@@ -159,6 +170,7 @@ double BareFpsAt(const BareTable& bare_ms, double batch) {
 struct SessionRun {
   std::vector<FrameSample> frames;
   int errors = 0;
+  double client_cpu_ms = 0;  // the session's thread over its timed frames (send, read, parse)
 };
 
 double Median(const std::vector<FrameSample>& frames, double FrameSample::*field) {
@@ -178,6 +190,7 @@ void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
   v1::FrameResult r;
   const bool warmed = stream.Send(Frame(info, session, 0)) && stream.Read(&r);
   if (warm->Block()) delete warm;  // the last to arrive deletes it
+  const double cpu_start_ms = ThreadCpuMs();
   std::deque<absl::Time> sent;     // send times of the unanswered frames, oldest first
   auto send_next = [&] {
     sent.push_back(absl::Now());
@@ -202,6 +215,7 @@ void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
                            t.preprocess_us() / 1e3, t.inference_us() / 1e3,
                            (t.total_us() - t.inference_us()) / 1e3, r.batch_size()});
   }
+  out->client_cpu_ms = ThreadCpuMs() - cpu_start_ms;
   if (!ok || !sent.empty()) ++out->errors;
   stream.CloseSend();
   while (stream.Read(&r)) {
@@ -229,9 +243,11 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
   const long switches = VoluntarySwitches() - switches_before;
   std::vector<FrameSample> frames;
   int errors = 0;
+  double client_cpu_ms = 0;
   for (const SessionRun& r : runs) {
     frames.insert(frames.end(), r.frames.begin(), r.frames.end());
     errors += r.errors;
+    client_cpu_ms += r.client_cpu_ms;
   }
   std::vector<double> latency;
   double batch_sum = 0;
@@ -247,13 +263,16 @@ void MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& info,
               "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"queue_p50_ms\": %.2f, "
               "\"preprocess_p50_ms\": %.2f, \"inference_p50_ms\": %.2f, "
               "\"server_overhead_p50_ms\": %.2f, \"bare_fps_at_mean_batch\": %.2f, "
-              "\"throughput_ratio\": %.3f, \"switches_per_frame\": %.1f",
+              "\"throughput_ratio\": %.3f, \"switches_per_frame\": %.1f, "
+              "\"client_cpu_ms_per_frame\": %.2f, \"client_cpu_share\": %.3f",
               preset.c_str(), sessions, in_flight, frames.size(), errors, fps,
               Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
               mean_batch, Median(frames, &FrameSample::queue),
               Median(frames, &FrameSample::preprocess), Median(frames, &FrameSample::inference),
               Median(frames, &FrameSample::overhead), bare_fps, fps / bare_fps,
-              frames.empty() ? 0.0 : static_cast<double>(switches) / static_cast<double>(frames.size()));
+              frames.empty() ? 0.0 : static_cast<double>(switches) / static_cast<double>(frames.size()),
+              frames.empty() ? 0.0 : client_cpu_ms / static_cast<double>(frames.size()),
+              client_cpu_ms / (1e3 * wall_s * std::thread::hardware_concurrency()));
   if (sessions == 1 && in_flight == 1) {
     const double bare1 = bare_ms.front().second;
     std::printf(", \"bare_batch1_ms\": %.2f, \"latency_added_pct\": %.1f", bare1,

@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
 # Reproduces the built-in default model (model/default) and the experiments of docs/results.md:
-# renders the training and held-out synthetic scenes, trains the small preset (1 LibTorch thread:
-# the run is deterministic for a given build, machine and thread count), evaluates the held-out
-# scenes every 1000 steps, and trains each ablation the same way.
+# renders the training and held-out synthetic scenes, then trains each run and evaluates it on
+# the held-out scenes along the way.
 #
 #   [SEED=1] tools/train_default.sh [OUT=build/train] [RUN...]
 #
-# RUN: default (the model/default run: the small preset with a 32x32 BEV and 0.1 TemporalMamba
-# dropout), no_temporal (the same without temporal fusion), bev50 (the same with a 50x50 BEV),
-# stride8 (the same reading the backbone's stride-8 stage 2 instead of stage 3) and
-# stride8_bev50 (both); small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its
-# variants small_dropout01, small_no_temporal, small_one_direction, small_concat. None: all ten.
-# Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/} (with SEED
-# other than 1: OUT/runs/RUN_seedSEED/). The default run's last checkpoint (config.json,
+# RUN: model_default (the model/default run: stride8_bev50's config on both cores, 2 LibTorch
+# threads, 6800 steps, evaluated every 1700), and the one-thread runs of 4200 steps evaluated
+# every 1000 (1 LibTorch thread: deterministic for a given build and machine): default (the
+# first default model: the small preset with a 32x32 BEV and 0.1 TemporalMamba dropout),
+# no_temporal (the same without temporal fusion), bev50 (the same with a 50x50 BEV), stride8 (the
+# same reading the backbone's stride-8 stage 2 instead of stage 3) and stride8_bev50 (both);
+# small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its variants
+# small_dropout01, small_no_temporal, small_one_direction, small_concat. None: the ten one-thread
+# runs. Each run writes OUT/runs/RUN/{losses.csv,loss_curve.png,eval.csv,checkpoints/} (with SEED
+# other than 1: OUT/runs/RUN_seedSEED/). The model_default run's last checkpoint (config.json,
 # model.safetensors) is what model/default holds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -39,6 +41,7 @@ config no_temporal '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_fusi
 config bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1}'
 config stride8 '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
 config stride8_bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
+cp "$out/configs/stride8_bev50.json" "$out/configs/model_default.json"
 config small '{"preset": "small"}'
 config small_dropout01 '{"preset": "small", "temporal_dropout": 0.1}'
 config small_no_temporal '{"preset": "small", "temporal_fusion": false}'
@@ -49,7 +52,12 @@ for run in "${runs[@]}"; do
   [ -f "$out/configs/$run.json" ] || { echo "train_default: unknown run $run" >&2; exit 2; }
   name=$run
   [ "$seed" = 1 ] || name=${run}_seed$seed
+  if [ "$run" = model_default ]; then
+    schedule=(--steps=6800 --threads=2 --checkpoint_every=1700 --eval_every=1700)
+  else
+    schedule=(--steps=4200 --threads=1 --checkpoint_every=1000 --eval_every=1000)
+  fi
   $bin/mambabev-train --scenes="$out/data/train" --out="$out/runs/$name" --preset="$out/configs/$run.json" \
-    --steps=4200 --warmup_iters=100 --lr=1e-3 --backbone_lr_mult=1 --seed="$seed" --threads=1 \
-    --checkpoint_every=1000 --log_every=100 --eval_scenes="$out/data/heldout" --eval_every=1000
+    --warmup_iters=100 --lr=1e-3 --backbone_lr_mult=1 --seed="$seed" "${schedule[@]}" \
+    --log_every=100 --eval_scenes="$out/data/heldout"
 done

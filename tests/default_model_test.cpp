@@ -70,7 +70,7 @@ TEST(DefaultModelTest, ServerWithoutModelFlagsDetectsTheObjectsOfAnUnseenScene) 
   ASSERT_TRUE(joined.ok()) << joined.status();
   const DetectionMetrics metrics = EvaluateDetection(*std::move(joined));
   // This scene, on this machine: NDS 0.173, mAP 0.109, car AP 0.429, mASE 0.542 (docs/results.md
-  // has the 4 held-out scenes); the first default model (32x32 BEV, stride 16) scored 0.141,
+  // has the 4 held-out scenes); the previous default model (32x32 BEV, stride 16) scored 0.141,
   // 0.047, 0.205, 0.578, which fails the mAP and car AP bounds; random weights score 0 on the
   // first three, 1 on the last.
   const double car_ap = metrics.mean_dist_aps[DetectionClassIndex("car")];

@@ -8,7 +8,7 @@
 # RUN: model_default (the model/default run: stride8_bev50's config on both cores, 2 LibTorch
 # threads, 6800 steps, evaluated every 1700), and the one-thread runs of 4200 steps evaluated
 # every 1000 (1 LibTorch thread: deterministic for a given build and machine): default (the
-# first default model: the small preset with a 32x32 BEV and 0.1 TemporalMamba dropout),
+# previous default model: the small preset with a 32x32 BEV and 0.1 TemporalMamba dropout),
 # no_temporal (the same without temporal fusion), bev50 (the same with a 50x50 BEV), stride8 (the
 # same reading the backbone's stride-8 stage 2 instead of stage 3) and stride8_bev50 (both);
 # small (the preset as it is: 20x20 BEV, the paper's 0.9 dropout) and its variants

@@ -32,6 +32,8 @@ target_link_libraries(model_prebuilt INTERFACE ${TORCH_LIBRARIES} OpenMP::OpenMP
 
 file(GLOB core_sources ${root}/server/core/*.cpp)
 list(FILTER core_sources EXCLUDE REGEX "(_test|_bench)\\.cpp$")
+# The one tools/scene source server/core links (its attribute rule: tools/scene/attributes.h).
+list(APPEND core_sources ${root}/tools/scene/attributes.cpp)
 add_library(core_sanitized STATIC ${core_sources})
 # As server/core/CMakeLists.txt defines it for the one file that reads it.
 set_source_files_properties(${root}/server/core/model_loader.cpp PROPERTIES

@@ -22,6 +22,7 @@ std::map<std::string, std::string> StateMetadata(const TrainerState& s) {
           {"seed", std::to_string(s.seed)},
           {"batch", std::to_string(s.batch)},
           {"queue_length", std::to_string(s.queue_length)},
+          {"queue_latest", std::to_string(s.queue_latest)},
           {"skipped_steps", std::to_string(s.skipped_steps)}};
 }
 
@@ -84,6 +85,11 @@ absl::StatusOr<TrainerState> LoadCheckpoint(const std::string& dir, torch::nn::M
     if (absl::Status s = ReadEntry(metadata, key, trainer_path, field); !s.ok()) return s;
   }
   if (absl::Status s = ReadEntry(metadata, "seed", trainer_path, &state.seed); !s.ok()) return s;
+  if (metadata.count("queue_latest")) {
+    if (absl::Status s = ReadEntry(metadata, "queue_latest", trainer_path, &state.queue_latest);
+        !s.ok())
+      return s;
+  }
   if (absl::Status s = optimizer.LoadStateTensors(state_tensors); !s.ok()) {
     return absl::FailedPreconditionError(absl::StrCat(trainer_path, ": ", s.message()));
   }

@@ -28,6 +28,9 @@ struct TrainerState {
   uint64_t seed = 0;
   int64_t batch = 1;
   int64_t queue_length = 3;
+  // 1 when the queues were the latest frames (QueueChoice::kLatest), 0 for one left out at
+  // random; checkpoints written before the choice existed read as 0, the only behaviour then.
+  int64_t queue_latest = 0;
   int64_t skipped_steps = 0;
 };
 

@@ -134,19 +134,29 @@ absl::Status SceneDataset::AddScene(TrainingScene scene) {
   return absl::OkStatus();
 }
 
+const char* QueueChoiceName(QueueChoice choice) {
+  return choice == QueueChoice::kLatest ? "latest" : "drop_one";
+}
+
+std::optional<QueueChoice> ParseQueueChoice(const std::string& name) {
+  if (name == "drop_one") return QueueChoice::kDropOne;
+  if (name == "latest") return QueueChoice::kLatest;
+  return std::nullopt;
+}
+
 std::vector<size_t> SceneDataset::QueueFrames(const SampleRef& sample, int64_t queue_length,
-                                              Rng& rng) const {
-  // Candidates: the queue_length frames before the sample; one of them is left out.
-  std::vector<int64_t> candidates;
+                                              QueueChoice choice, Rng& rng) const {
+  // Candidates: with kDropOne the queue_length frames before the sample, one of them left out;
+  // with kLatest the queue_length - 1 frames right before it.
   const auto current = static_cast<int64_t>(sample.frame);
-  for (int64_t i = current - queue_length; i < current; ++i) candidates.push_back(i);
+  const int64_t first = choice == QueueChoice::kDropOne ? current - queue_length
+                                                        : current - (queue_length - 1);
+  const int64_t dropped = choice == QueueChoice::kDropOne && queue_length > 0
+                              ? first + rng.UniformInt(0, queue_length - 1)
+                              : -1;
   std::vector<size_t> queue;
-  if (!candidates.empty()) {
-    const int64_t dropped = rng.UniformInt(0, static_cast<int64_t>(candidates.size()) - 1);
-    for (int64_t k = 0; k < static_cast<int64_t>(candidates.size()); ++k) {
-      if (k != dropped && candidates[static_cast<size_t>(k)] >= 0)
-        queue.push_back(static_cast<size_t>(candidates[static_cast<size_t>(k)]));
-    }
+  for (int64_t i = std::max<int64_t>(first, 0); i < current; ++i) {
+    if (i != dropped) queue.push_back(static_cast<size_t>(i));
   }
   queue.push_back(sample.frame);
   return queue;

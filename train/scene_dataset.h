@@ -13,7 +13,9 @@
 //
 // Temporal queue (BEVFormer's CustomNuScenesDataset.prepare_train_data with queue_length Q,
 // projects/mmdet3d_plugin/datasets/nuscenes_dataset.py): of the Q frames before the sample,
-// Q - 1 chosen at random (one left out) in time order, then the sample. Frames before the start
+// Q - 1 chosen at random (one left out) in time order, then the sample (QueueChoice::kDropOne);
+// or the Q - 1 frames right before the sample (kLatest: the gaps a stream has, so the previous
+// BEV map is always one frame old, as when served). Frames before the start
 // of the scene are left out here (BEVFormer repeats the nearest frame of the scene instead), so
 // the first frames of a scene have shorter queues.
 //
@@ -40,6 +42,12 @@
 #include "train/training_scene.h"
 
 namespace mambabev {
+
+// Which frames before a sample make its temporal queue (above).
+enum class QueueChoice { kDropOne, kLatest };
+// "drop_one" or "latest" (mambabev-train's --queue_frames), and back; nullopt for another name.
+const char* QueueChoiceName(QueueChoice choice);
+std::optional<QueueChoice> ParseQueueChoice(const std::string& name);
 
 // One frame as the network sees it (one sample's share of a BatchInput).
 struct FrameInput {
@@ -80,8 +88,9 @@ class SceneDataset {
   const PlanningTarget& planning_target(size_t sample) const { return planning_targets_[sample]; }
 
   // The frames of `sample`'s temporal queue in time order, the sample's frame last.
-  // queue_length >= 1.
-  std::vector<size_t> QueueFrames(const SampleRef& sample, int64_t queue_length, Rng& rng) const;
+  // queue_length >= 1; `rng` is drawn from only for QueueChoice::kDropOne.
+  std::vector<size_t> QueueFrames(const SampleRef& sample, int64_t queue_length,
+                                  QueueChoice choice, Rng& rng) const;
 
   // Frame `frame` of scene `scene` as input, `previous` the frame before it in the queue.
   // InvalidArgument naming the scene, frame and field when the server's validation or

@@ -25,8 +25,8 @@ namespace {
 constexpr char kUsage[] =
     "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base[-e2e]|CONFIG.json]\n"
     "         [--steps=1000] [--batch=1] [--lr=2e-4] [--backbone_lr_mult=0.1] [--seed=0]\n"
-    "         [--queue_length=3] [--warmup_iters=500] [--threads=0] [--checkpoint_every=500]\n"
-    "         [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
+    "         [--queue_length=3] [--queue_frames=drop_one|latest] [--warmup_iters=500] [--threads=0]\n"
+    "         [--checkpoint_every=500] [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
     "         [--eval_scenes=DIR[,DIR...]] [--eval_every=0] [--autocast=float32|bfloat16]\n"
     "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
     "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/, and with\n"
@@ -39,9 +39,9 @@ using Flags = std::map<std::string, std::string>;
 
 const std::set<std::string>& AllowedFlags() {
   static const auto* const kFlags = new std::set<std::string>{
-      "scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed", "queue_length", "warmup_iters",
-      "threads", "checkpoint_every", "log_every", "max_skipped_steps", "resume", "eval_scenes",
-      "eval_every", "autocast"};
+      "scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed", "queue_length",
+      "queue_frames", "warmup_iters", "threads", "checkpoint_every", "log_every",
+      "max_skipped_steps", "resume", "eval_scenes", "eval_every", "autocast"};
   return *kFlags;
 }
 
@@ -116,6 +116,14 @@ absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
       return absl::InvalidArgumentError(
           absl::StrCat("--autocast must be float32 or bfloat16; was \"", it->second, "\""));
     }
+  }
+  if (const auto it = flags.find("queue_frames"); it != flags.end()) {
+    const std::optional<QueueChoice> choice = ParseQueueChoice(it->second);
+    if (!choice) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--queue_frames must be drop_one or latest; was \"", it->second, "\""));
+    }
+    t.queue_choice = *choice;
   }
   for (absl::Status s :
        {ParseNumber(flags, "steps", &t.steps), ParseNumber(flags, "batch", &t.batch),
@@ -263,7 +271,8 @@ int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::os
   out << "mambabev-train: " << data.counts().ToString() << "\n";
   out << "mambabev-train: preset " << run->trainer.model.name << ", steps "
       << (*trainer)->iteration() << " -> " << run->trainer.steps << ", batch "
-      << run->trainer.batch << ", queue " << run->trainer.queue_length << ", "
+      << run->trainer.batch << ", queue " << run->trainer.queue_length << " ("
+      << QueueChoiceName(run->trainer.queue_choice) << "), "
       << torch::get_num_threads() << " threads"
       << (run->trainer.autocast == torch::kBFloat16 ? ", bfloat16 autocast" : "") << "\n";
 

@@ -1,7 +1,8 @@
 // The mambabev-train command line (docs/training.md):
 //   mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base|CONFIG.json]
 //                  [--steps=1000] [--batch=1] [--lr=2e-4] [--backbone_lr_mult=0.1] [--seed=0]
-//                  [--queue_length=3] [--warmup_iters=500] [--threads=0]
+//                  [--queue_length=3] [--queue_frames=drop_one|latest] [--warmup_iters=500]
+//                  [--threads=0] [--autocast=float32|bfloat16]
 //                  [--checkpoint_every=500] [--log_every=10] [--max_skipped_steps=10]
 //                  [--resume=CHECKPOINT_DIR] [--eval_scenes=DIR[,DIR...]] [--eval_every=0]
 // Writes OUT/losses.csv, OUT/loss_curve.png and OUT/checkpoints/step-NNNNNNNN/ (checkpoint.h;

@@ -88,6 +88,7 @@ Trainer::Trainer(const TrainerOptions& options, std::unique_ptr<SceneDataset> da
   state_.seed = options_.seed;
   state_.batch = options_.batch;
   state_.queue_length = options_.queue_length;
+  state_.queue_latest = options_.queue_choice == QueueChoice::kLatest ? 1 : 0;
 }
 
 std::vector<size_t> Trainer::BatchSamples(int64_t iteration) {
@@ -139,7 +140,7 @@ absl::StatusOr<StepReport> Trainer::Step() {
   for (size_t index : samples) {
     const SampleRef& sample = dataset_->samples()[index];
     const std::vector<size_t> queue =
-        dataset_->QueueFrames(sample, options_.queue_length, queue_rng);
+        dataset_->QueueFrames(sample, options_.queue_length, options_.queue_choice, queue_rng);
     MAMBABEV_TOOLS_ASSIGN_OR_RETURN(torch::Tensor bev, HistoryBev(sample, queue));
     const std::optional<size_t> previous =
         queue.size() > 1 ? std::optional<size_t>(queue[queue.size() - 2]) : std::nullopt;
@@ -243,6 +244,12 @@ absl::Status Trainer::Resume(const std::string& dir) {
   if (loaded.batch != state_.batch) return mismatch("batch", loaded.batch, state_.batch);
   if (loaded.queue_length != state_.queue_length)
     return mismatch("queue_length", loaded.queue_length, state_.queue_length);
+  if (loaded.queue_latest != state_.queue_latest) {
+    const auto name = [](int64_t latest) {
+      return QueueChoiceName(latest ? QueueChoice::kLatest : QueueChoice::kDropOne);
+    };
+    return mismatch("queue_frames", name(loaded.queue_latest), name(state_.queue_latest));
+  }
   state_ = loaded;
   return absl::OkStatus();
 }

@@ -54,6 +54,9 @@ struct TrainerOptions {
   int64_t batch = 1;     // samples per step
   // Frames per temporal queue including the sample: BEVFormer's queue_length (tiny 3, base 4).
   int64_t queue_length = 3;
+  // Which frames before the sample make the queue: BEVFormer's one left out at random, or the
+  // latest (scene_dataset.h).
+  QueueChoice queue_choice = QueueChoice::kDropOne;
   uint64_t seed = 0;
   OptimizerOptions optimizer;
   // base_lr and total_iters are taken from optimizer.lr and steps.

@@ -3,12 +3,14 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <regex>
+#include <set>
 #include <sstream>
 
 #include "train/heldout_evaluation.h"
@@ -229,6 +231,44 @@ TEST_F(TrainerTest, ResumedRunRepeatsTheUninterruptedRun) {
   const absl::Status mismatch = Make(other)->Resume(dir);
   EXPECT_EQ(mismatch.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_NE(mismatch.message().find("--seed=7"), std::string::npos) << mismatch;
+
+  TrainerOptions latest = o;
+  latest.queue_choice = QueueChoice::kLatest;
+  const absl::Status queue_mismatch = Make(latest)->Resume(dir);
+  EXPECT_EQ(queue_mismatch.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(queue_mismatch.message().find("--queue_frames=drop_one; this run has "
+                                          "--queue_frames=latest"),
+            std::string::npos)
+      << queue_mismatch;
+}
+
+TEST_F(TrainerTest, QueueOfTheLatestFramesHasAStreamsGapsAndDropOneLeavesOneOut) {
+  const TrainerOptions o = Options("four");
+  absl::StatusOr<std::unique_ptr<SceneDataset>> data = SceneDataset::Open(o.scene_paths, o.model);
+  ASSERT_TRUE(data.ok()) << data.status();
+  const std::vector<SampleRef>& samples = (*data)->samples();
+  const auto last = std::find_if(samples.begin(), samples.end(),
+                                 [](const SampleRef& s) { return s.frame == 3; });
+  ASSERT_NE(last, samples.end());
+  Rng rng(1);
+  EXPECT_EQ((*data)->QueueFrames(*last, 3, QueueChoice::kLatest, rng),
+            (std::vector<size_t>{1, 2, 3}));
+  EXPECT_EQ((*data)->QueueFrames(*last, 9, QueueChoice::kLatest, rng),
+            (std::vector<size_t>{0, 1, 2, 3}));  // the scene's start bounds it
+  std::set<std::vector<size_t>> seen;
+  for (int i = 0; i < 50; ++i) seen.insert((*data)->QueueFrames(*last, 3, QueueChoice::kDropOne, rng));
+  EXPECT_EQ(seen, (std::set<std::vector<size_t>>{{0, 1, 3}, {0, 2, 3}, {1, 2, 3}}));
+}
+
+TEST_F(TrainerTest, CommandLineRefusesAnUnknownQueueChoice) {
+  std::ostringstream ignored, usage;
+  EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
+                         "--out=" + (root_ / "queue_run").string(), "--queue_frames=newest"},
+                        ignored, usage, /*terminal=*/false),
+            kTrainExitBadInput);
+  EXPECT_NE(usage.str().find("--queue_frames must be drop_one or latest; was \"newest\""),
+            std::string::npos)
+      << usage.str();
 }
 
 TEST_F(TrainerTest, HeldOutEvaluationIsRepeatableAndChangesNoTrainingStep) {

@@ -113,9 +113,13 @@ std::vector<size_t> Trainer::BatchSamples(int64_t iteration) {
 
 absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
                                                   const std::vector<size_t>& queue) {
+  torch::Tensor bev;  // undefined: no previous map
+  // Without temporal fusion the network ignores the previous map, and a history pass (eval mode,
+  // no gradients) draws no random number and changes no statistic, so skipping it changes no
+  // loss; the queue still names the sample's previous frame for its CAN vector and ego motion.
+  if (!options_.model.temporal_fusion) return bev;
   torch::NoGradGuard no_grad;
   const CpuAutocastScope autocast(options_.autocast);
-  torch::Tensor bev;  // undefined: no previous map
   std::optional<size_t> previous;
   for (size_t k = 0; k + 1 < queue.size(); ++k) {
     MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input,
@@ -150,7 +154,7 @@ absl::StatusOr<StepReport> Trainer::Step() {
     prev_bev.push_back(bev);
     targets.push_back(dataset_->targets(index));
     report.num_gt += dataset_->targets(index).size();
-    report.history_frames += static_cast<int64_t>(queue.size()) - 1;
+    if (options_.model.temporal_fusion) report.history_frames += static_cast<int64_t>(queue.size()) - 1;
     absl::StrAppend(&report.samples, report.samples.empty() ? "" : "; ",
                     dataset_->Describe(sample.scene, sample.frame));
   }

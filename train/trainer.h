@@ -91,7 +91,8 @@ struct StepReport {
   double loss_plan = 0.0;    // ComputePlanningLoss (0 without the planning head)
   int64_t num_gt = 0;         // ground-truth boxes in the batch
   double grad_norm = 0.0;     // before clipping
-  int64_t history_frames = 0; // frames run without gradients for the batch's queues
+  int64_t history_frames = 0; // frames run without gradients for the batch's queues (0 without
+                              // temporal fusion, whose network never reads them)
   bool skipped = false;       // no update: non-finite loss or gradient norm
   std::string samples;        // the batch's frames, "DIR frame N; ..."
 };

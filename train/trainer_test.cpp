@@ -260,6 +260,31 @@ TEST_F(TrainerTest, QueueOfTheLatestFramesHasAStreamsGapsAndDropOneLeavesOneOut)
   EXPECT_EQ(seen, (std::set<std::vector<size_t>>{{0, 1, 3}, {0, 2, 3}, {1, 2, 3}}));
 }
 
+// The network without temporal fusion never reads the previous map, so the trainer runs no
+// history frame for it; the queue still decides the sample's previous frame (CAN vector, ego
+// motion), which with `latest` is the frame before whatever the queue length.
+TEST_F(TrainerTest, WithoutTemporalFusionNoHistoryFrameRunsAndTheQueueLengthChangesNoLoss) {
+  TrainerOptions o = Options("four");
+  o.model.temporal_fusion = false;
+  o.queue_choice = QueueChoice::kLatest;
+  o.queue_length = 2;
+  const std::vector<StepReport> two = Reports(*Make(o), 3);
+  o.queue_length = 4;
+  const std::vector<StepReport> four = Reports(*Make(o), 3);
+  ASSERT_EQ(two.size(), 3u);
+  ASSERT_EQ(four.size(), 3u);
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(two[i].history_frames, 0);
+    EXPECT_EQ(four[i].history_frames, 0);
+    EXPECT_EQ(two[i].samples, four[i].samples);
+    EXPECT_EQ(two[i].loss, four[i].loss) << "step " << i;
+  }
+  o.model.temporal_fusion = true;
+  const std::vector<StepReport> fused = Reports(*Make(o), 3);
+  ASSERT_EQ(fused.size(), 3u);
+  EXPECT_GT(fused[0].history_frames + fused[1].history_frames + fused[2].history_frames, 0);
+}
+
 TEST_F(TrainerTest, CommandLineRefusesAnUnknownQueueChoice) {
   std::ostringstream ignored, usage;
   EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),

@@ -69,17 +69,17 @@ TEST(DefaultModelTest, ServerWithoutModelFlagsDetectsTheObjectsOfAnUnseenScene) 
       JoinDetections(*std::move(gt), *std::move(submission), "submission.json");
   ASSERT_TRUE(joined.ok()) << joined.status();
   const DetectionMetrics metrics = EvaluateDetection(*std::move(joined));
-  // This scene, on this machine: NDS 0.173, mAP 0.109, car AP 0.429, mASE 0.542 (docs/results.md
-  // has the 4 held-out scenes); the previous default model (32x32 BEV, stride 16) scored 0.141,
-  // 0.047, 0.205, 0.578, which fails the mAP and car AP bounds; random weights score 0 on the
-  // first three, 1 on the last.
+  // This scene, on this machine: NDS 0.208, mAP 0.153, car AP 0.456, mASE 0.374 (docs/results.md
+  // has the 4 held-out scenes); the previous default model (6800 float32 steps, a queue with one
+  // frame left out) scored 0.173, 0.109, 0.429, 0.542, which fails the NDS, mAP and mASE bounds;
+  // random weights score 0 on the first three, 1 on the last.
   const double car_ap = metrics.mean_dist_aps[DetectionClassIndex("car")];
   std::printf("default model on an unseen scene: NDS %.4f mAP %.4f car AP %.4f mASE %.3f\n",
               metrics.nd_score, metrics.mean_ap, car_ap, metrics.tp_errors[kScaleErr]);
-  EXPECT_GT(metrics.nd_score, 0.12);
-  EXPECT_GT(metrics.mean_ap, 0.07);
-  EXPECT_GT(car_ap, 0.3);
-  EXPECT_LT(metrics.tp_errors[kScaleErr], 0.65);
+  EXPECT_GT(metrics.nd_score, 0.18);
+  EXPECT_GT(metrics.mean_ap, 0.125);
+  EXPECT_GT(car_ap, 0.4);
+  EXPECT_LT(metrics.tp_errors[kScaleErr], 0.45);
   fs::remove_all(dir);
 }
 

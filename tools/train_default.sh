@@ -6,7 +6,8 @@
 #   [SEED=1] tools/train_default.sh [OUT=build/train] [RUN...]
 #
 # RUN: model_default (the model/default run: stride8_bev50's config on both cores, 2 LibTorch
-# threads, 6800 steps, evaluated every 1700), and the one-thread runs of 4200 steps evaluated
+# threads, bfloat16 autocast, a queue of the latest frame, 8400 steps, evaluated every 2100),
+# model_default_no_temporal (the same without temporal fusion), and the one-thread runs of 4200 steps evaluated
 # every 1000 (1 LibTorch thread: deterministic for a given build and machine): default (the
 # previous default model: the small preset with a 32x32 BEV and 0.1 TemporalMamba dropout),
 # no_temporal (the same without temporal fusion), bev50 (the same with a 50x50 BEV), stride8 (the
@@ -42,6 +43,7 @@ config bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 
 config stride8 '{"preset": "small", "bev_h": 32, "bev_w": 32, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
 config stride8_bev50 '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1, "backbone_out_stages": [2]}'
 cp "$out/configs/stride8_bev50.json" "$out/configs/model_default.json"
+config model_default_no_temporal '{"preset": "small", "bev_h": 50, "bev_w": 50, "temporal_dropout": 0.1, "backbone_out_stages": [2], "temporal_fusion": false}'
 config small '{"preset": "small"}'
 config small_dropout01 '{"preset": "small", "temporal_dropout": 0.1}'
 config small_no_temporal '{"preset": "small", "temporal_fusion": false}'
@@ -52,8 +54,9 @@ for run in "${runs[@]}"; do
   [ -f "$out/configs/$run.json" ] || { echo "train_default: unknown run $run" >&2; exit 2; }
   name=$run
   [ "$seed" = 1 ] || name=${run}_seed$seed
-  if [ "$run" = model_default ]; then
-    schedule=(--steps=6800 --threads=2 --checkpoint_every=1700 --eval_every=1700)
+  if [ "${run#model_default}" != "$run" ]; then
+    schedule=(--steps=8400 --threads=2 --autocast=bfloat16 --queue_length=2 --queue_frames=latest
+              --checkpoint_every=2100 --eval_every=2100)
   else
     schedule=(--steps=4200 --threads=1 --checkpoint_every=1000 --eval_every=1000)
   fi

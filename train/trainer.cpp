@@ -154,7 +154,8 @@ absl::StatusOr<StepReport> Trainer::Step() {
     prev_bev.push_back(bev);
     targets.push_back(dataset_->targets(index));
     report.num_gt += dataset_->targets(index).size();
-    if (options_.model.temporal_fusion) report.history_frames += static_cast<int64_t>(queue.size()) - 1;
+    if (options_.model.temporal_fusion)
+      report.history_frames += static_cast<int64_t>(queue.size()) - 1;
     absl::StrAppend(&report.samples, report.samples.empty() ? "" : "; ",
                     dataset_->Describe(sample.scene, sample.frame));
   }

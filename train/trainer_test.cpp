@@ -79,6 +79,17 @@ class TrainerTest : public ::testing::Test {
     return losses;
   }
 
+  // Runs mambabev-train on scene "one" with `flag` added, expects the usage exit code and returns
+  // what it wrote to its error stream.
+  static std::string UsageErrorFor(const std::string& flag) {
+    std::ostringstream ignored, usage;
+    EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
+                           "--out=" + (root_ / "refused_run").string(), flag},
+                          ignored, usage, /*terminal=*/false),
+              kTrainExitBadInput);
+    return usage.str();
+  }
+
   // A copy of scene `name` (manifest and images) under the name `copy`.
   static std::string EditedCopy(const std::string& name, const std::string& copy) {
     const fs::path dst = root_ / copy;
@@ -175,14 +186,10 @@ TEST_F(TrainerTest, BFloat16AutocastTracksFloat32AndStillLearns) {
 }
 
 TEST_F(TrainerTest, CommandLineRefusesAnAutocastTypeItCannotRun) {
-  std::ostringstream ignored, usage;
-  EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
-                         "--out=" + (root_ / "autocast_run").string(), "--autocast=float16"},
-                        ignored, usage, /*terminal=*/false),
-            kTrainExitBadInput);
-  EXPECT_NE(usage.str().find("--autocast must be float32 or bfloat16; was \"float16\""),
+  const std::string usage = UsageErrorFor("--autocast=float16");
+  EXPECT_NE(usage.find("--autocast must be float32 or bfloat16; was \"float16\""),
             std::string::npos)
-      << usage.str();
+      << usage;
 }
 
 TEST_F(TrainerTest, EndToEndHeadsNeedTheSceneFutureSteps) {
@@ -286,14 +293,10 @@ TEST_F(TrainerTest, WithoutTemporalFusionNoHistoryFrameRunsAndTheQueueLengthChan
 }
 
 TEST_F(TrainerTest, CommandLineRefusesAnUnknownQueueChoice) {
-  std::ostringstream ignored, usage;
-  EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
-                         "--out=" + (root_ / "queue_run").string(), "--queue_frames=newest"},
-                        ignored, usage, /*terminal=*/false),
-            kTrainExitBadInput);
-  EXPECT_NE(usage.str().find("--queue_frames must be drop_one or latest; was \"newest\""),
+  const std::string usage = UsageErrorFor("--queue_frames=newest");
+  EXPECT_NE(usage.find("--queue_frames must be drop_one or latest; was \"newest\""),
             std::string::npos)
-      << usage.str();
+      << usage;
 }
 
 TEST_F(TrainerTest, HeldOutEvaluationIsRepeatableAndChangesNoTrainingStep) {

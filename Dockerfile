@@ -65,8 +65,8 @@ COPY . .
 RUN tools/setup.sh
 
 # ---------------------------------------------------------------------------------------------
-# Runtime libraries. gRPC, protobuf, abseil, libjpeg-turbo, OpenCV (core, imgproc, imgcodecs) and
-# prometheus-cpp (core) come from Debian in both variants.
+# Runtime libraries. gRPC, protobuf, abseil, libjpeg-turbo, OpenCV (core, imgproc, imgcodecs),
+# prometheus-cpp (core) and libmicrohttpd (the /metrics endpoint) come from Debian in both variants.
 
 FROM debian:bookworm-slim AS runtime-base
 ENV DEBIAN_FRONTEND=noninteractive
@@ -78,6 +78,7 @@ RUN apt-get update -q \
       libjpeg62-turbo \
       libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 \
       libprometheus-cpp-core1.0 \
+      libmicrohttpd12 \
       libgomp1 \
  && rm -rf /var/lib/apt/lists/*
 

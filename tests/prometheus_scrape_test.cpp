@@ -1,21 +1,28 @@
 // A real Prometheus server (Debian's `prometheus`) scrapes build/bin/mambabev-server on loopback
 // while a scene streams through the real small-preset network; Prometheus's HTTP API then shows
 // the frame counter equal to the frames sent and the latency histograms populated, the project's
-// alert rules load and evaluate, and `promtool check metrics` accepts the endpoint's output.
+// alert rules load and evaluate, and `promtool check metrics` accepts the endpoint's output. And
+// while 200 idle and slow connections are held against the metrics port, Prometheus still
+// scrapes it every second, quickly.
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cctype>
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <fstream>
+#include <atomic>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -217,6 +224,134 @@ TEST(PrometheusScrapeTest, ARealPrometheusSeesEveryFrameAndTheLatencyHistograms)
                                                "/metrics | promtool check metrics 2>&1"),
                                   &promtool);
   EXPECT_EQ(promtool, 0) << checked;
+  EXPECT_EQ(server.Stop(SIGTERM, absl::Seconds(15)), 0);
+}
+
+// Connections that never complete a request, held against 127.0.0.1:port from 127.0.0.2 and up
+// (40 per address: the server limits connections per address, and Prometheus scrapes from
+// 127.0.0.1). Idle ones send nothing; slow ones send a request head's start, then a byte a
+// second. Whatever the server closes (its idle timeout) is opened again at once, until destroyed.
+// Connects do not wait: a connection the server has not accepted yet is held all the same.
+class HostileClients {
+ public:
+  HostileClients(int port, int idle, int slow) : port_(port) {
+    for (int i = 0; i < idle + slow; ++i) {
+      clients_.push_back({-1, i >= idle, false, absl::StrCat("127.0.0.", 2 + i / 40)});
+      Open(clients_.back());
+    }
+    thread_ = std::thread([this] { Loop(); });
+  }
+  ~HostileClients() {
+    stop_.store(true);
+    thread_.join();
+    for (const Client& c : clients_) {
+      if (c.fd >= 0) close(c.fd);
+    }
+  }
+  int open() const { return open_.load(); }
+  int reopened() const { return reopened_.load(); }
+
+ private:
+  struct Client {
+    int fd;
+    bool slow;
+    bool started;  // a slow one has sent its request's start
+    std::string source;
+  };
+
+  void Open(Client& c) {
+    c.started = false;
+    c.fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    sockaddr_in from{};
+    from.sin_family = AF_INET;
+    inet_pton(AF_INET, c.source.c_str(), &from.sin_addr);
+    sockaddr_in to{};
+    to.sin_family = AF_INET;
+    to.sin_port = htons(static_cast<uint16_t>(port_));
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (bind(c.fd, reinterpret_cast<sockaddr*>(&from), sizeof(from)) != 0 ||
+        (connect(c.fd, reinterpret_cast<sockaddr*>(&to), sizeof(to)) != 0 &&
+         errno != EINPROGRESS)) {
+      close(c.fd);
+      c.fd = -1;
+      return;
+    }
+    ++open_;
+  }
+
+  void Loop() {
+    const std::string start = "GET /metrics HTTP/1.1\r\nHost: x\r\nX-Slow: ";
+    absl::Time next_byte = absl::Now() + absl::Seconds(1);
+    while (!stop_.load()) {
+      std::vector<pollfd> fds;
+      for (const Client& c : clients_) {
+        fds.push_back({c.fd, static_cast<short>(POLLIN | (c.slow && !c.started ? POLLOUT : 0)), 0});
+      }
+      poll(fds.data(), fds.size(), 100);
+      for (size_t i = 0; i < clients_.size(); ++i) {
+        Client& c = clients_[i];
+        if (c.fd < 0) {
+          Open(c);
+          continue;
+        }
+        const short events = fds[i].revents;
+        if ((events & (POLLIN | POLLHUP | POLLERR)) != 0) {
+          char buffer[4096];
+          const ssize_t n = recv(c.fd, buffer, sizeof(buffer), MSG_DONTWAIT);
+          if (n > 0 || (n < 0 && (errno == EAGAIN || errno == EINTR))) continue;
+          close(c.fd);  // closed by the server (or refused)
+          c.fd = -1;
+          --open_;
+          ++reopened_;
+          Open(c);
+        } else if ((events & POLLOUT) != 0) {  // connected
+          send(c.fd, start.data(), start.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+          c.started = true;
+        }
+      }
+      if (absl::Now() >= next_byte) {
+        for (const Client& c : clients_) {
+          if (c.started) send(c.fd, "a", 1, MSG_NOSIGNAL | MSG_DONTWAIT);
+        }
+        next_byte += absl::Seconds(1);
+      }
+    }
+  }
+
+  const int port_;
+  std::vector<Client> clients_;
+  std::atomic<bool> stop_{false};
+  std::atomic<int> open_{0};
+  std::atomic<int> reopened_{0};
+  std::thread thread_;
+};
+
+TEST(PrometheusScrapeTest, ScrapesStayUpAndFastWhileHundredsOfConnectionsStallTheEndpoint) {
+  testing::ServerProcess server;
+  const int port = server.Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
+                                 "--threads=1", "--preprocess_threads=1"});
+  ASSERT_GT(port, 0) << server.log();
+  ASSERT_GT(server.metrics_port(), 0) << server.log();
+  PrometheusProcess prometheus;
+  ASSERT_TRUE(prometheus.Start(server.metrics_port())) << prometheus.log();
+  ASSERT_EQ(AwaitValue(prometheus, "up{job=\"mambabev\"}", 1), 1) << prometheus.log();
+
+  HostileClients hostile(server.metrics_port(), /*idle=*/160, /*slow=*/40);
+  EXPECT_EQ(hostile.open(), 200);
+  // 12 s of 1 s scrapes with the connections held (twice the server's idle timeout, so some
+  // are closed by it and opened again); the 8 s window below lies inside them.
+  absl::SleepFor(absl::Seconds(12));
+  const std::string job = "{job=\"mambabev\"}";
+  EXPECT_EQ(prometheus.Query("min_over_time(up" + job + "[8s])"), 1) << prometheus.log();
+  EXPECT_GE(prometheus.Query("count_over_time(up" + job + "[8s])"), 6);
+  const double slowest = prometheus.Query("max_over_time(scrape_duration_seconds" + job + "[8s])");
+  EXPECT_LT(slowest, 1.0);
+  // Fresh samples of the server's own series (`up` is written even for a failed scrape).
+  EXPECT_LT(prometheus.Query("time() - timestamp(mambabev_queue_depth" + job + ")"), 3.0);
+  std::printf("slowest scrape with 200 stalled connections held: %.1f ms; %d held, %d reopened\n",
+              slowest * 1e3, hostile.open(), hostile.reopened());
+  EXPECT_GE(hostile.open(), 190);
+  EXPECT_GT(hostile.reopened(), 0) << "the server's idle timeout closed none";
   EXPECT_EQ(server.Stop(SIGTERM, absl::Seconds(15)), 0);
 }
 

@@ -11,7 +11,7 @@ PACKAGES=(
   libgrpc++-dev libgrpc-dev protobuf-compiler protobuf-compiler-grpc libprotobuf-dev
   libopencv-dev libjpeg-dev
   libabsl-dev
-  prometheus-cpp-dev
+  prometheus-cpp-dev libmicrohttpd-dev
   libgtest-dev libgmock-dev
   nlohmann-json3-dev
   prometheus openssl curl yamllint

@@ -2,9 +2,10 @@
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
-#include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
+
+#include <microhttpd.h>
 
 #include <cerrno>
 #include <cstring>
@@ -14,34 +15,53 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_split.h"
-#include "absl/time/clock.h"
-#include "absl/time/time.h"
 
 namespace mambabev::server {
 namespace {
 
-constexpr size_t kMaxRequestBytes = 8 << 10;
-constexpr absl::Duration kRequestTimeout = absl::Seconds(5);
-constexpr int kStopPollMs = 100;
+constexpr char kTextFormat[] = "text/plain; version=0.0.4; charset=utf-8";
 
-std::string Response(const char* status, const char* content_type, const std::string& body,
-                     bool with_body) {
-  return absl::StrCat("HTTP/1.1 ", status, "\r\nContent-Type: ", content_type,
-                      "\r\nContent-Length: ", body.size(), "\r\nConnection: close\r\n\r\n",
-                      with_body ? body : "");
+// Queues `body` (handed to MHD, which frees it after the last send) with `status`. HEAD: MHD
+// sends the headers (Content-Length of the body included) and no body.
+MHD_Result Reply(MHD_Connection* connection, unsigned status, const char* content_type,
+                 std::string body, const char* allow = nullptr) {
+  auto* owned = new std::string(std::move(body));
+  MHD_Response* response = MHD_create_response_from_buffer_with_free_callback_cls(
+      owned->size(), owned->data(), [](void* cls) { delete static_cast<std::string*>(cls); },
+      owned);
+  if (response == nullptr) {
+    delete owned;
+    return MHD_NO;  // MHD closes the connection
+  }
+  MHD_add_response_header(response, MHD_HTTP_HEADER_CONTENT_TYPE, content_type);
+  MHD_add_response_header(response, MHD_HTTP_HEADER_CONNECTION, "close");
+  if (allow != nullptr) MHD_add_response_header(response, MHD_HTTP_HEADER_ALLOW, allow);
+  const MHD_Result queued = MHD_queue_response(connection, status, response);
+  MHD_destroy_response(response);
+  return queued;
 }
 
-void SendAll(int fd, const std::string& bytes) {
-  size_t sent = 0;
-  while (sent < bytes.size()) {
-    const ssize_t n = ::send(fd, bytes.data() + sent, bytes.size() - sent, MSG_NOSIGNAL);
-    if (n <= 0) {
-      if (n < 0 && errno == EINTR) continue;
-      return;  // the scraper went away
-    }
-    sent += static_cast<size_t>(n);
+// MHD's access handler, on the daemon's thread, once the request line and headers are in. It
+// answers on that first call, so a request body (POST ...) is never read: the connection closes.
+MHD_Result Handle(void* cls, MHD_Connection* connection, const char* url, const char* method,
+                  const char* /*version*/, const char* /*upload_data*/,
+                  size_t* /*upload_data_size*/, void** /*request_state*/) {
+  const auto* registry = static_cast<const prometheus::Registry*>(cls);
+  if (std::strcmp(method, MHD_HTTP_METHOD_GET) != 0 &&
+      std::strcmp(method, MHD_HTTP_METHOD_HEAD) != 0) {
+    return Reply(connection, MHD_HTTP_METHOD_NOT_ALLOWED, "text/plain", "GET or HEAD only\n",
+                 "GET, HEAD");
   }
+  // `url` is the path, the query string already split off.
+  if (std::strcmp(url, "/metrics") == 0) {
+    return Reply(connection, MHD_HTTP_OK, kTextFormat,
+                 prometheus::TextSerializer().Serialize(registry->Collect()));
+  }
+  if (std::strcmp(url, "/") == 0) {
+    return Reply(connection, MHD_HTTP_OK, "text/html", "<a href=\"/metrics\">/metrics</a>\n");
+  }
+  return Reply(connection, MHD_HTTP_NOT_FOUND, "text/plain",
+               "not found; metrics are at /metrics\n");
 }
 
 absl::StatusOr<sockaddr_in> ParseAddress(const std::string& bind_address) {
@@ -70,85 +90,47 @@ absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Serve(
     const std::string& bind_address, std::shared_ptr<prometheus::Registry> registry) {
   absl::StatusOr<sockaddr_in> address = ParseAddress(bind_address);
   if (!address.ok()) return address.status();
-  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  // The listen socket is opened here rather than by MHD so that a failure names its cause.
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
   if (fd < 0) return absl::UnavailableError(absl::StrCat("metrics: socket: ", std::strerror(errno)));
   const int one = 1;
   ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
   socklen_t length = sizeof(*address);
   if (::bind(fd, reinterpret_cast<const sockaddr*>(&*address), sizeof(*address)) != 0 ||
-      ::listen(fd, 16) != 0 ||
+      ::listen(fd, SOMAXCONN) != 0 ||
       ::getsockname(fd, reinterpret_cast<sockaddr*>(&*address), &length) != 0) {
     const std::string why = std::strerror(errno);
     ::close(fd);
     return absl::UnavailableError(absl::StrCat("metrics: could not listen on ", bind_address, ": ", why));
   }
-  return std::unique_ptr<MetricsHttpServer>(
-      new MetricsHttpServer(fd, ntohs(address->sin_port), std::move(registry)));
+  std::unique_ptr<MetricsHttpServer> server(
+      new MetricsHttpServer(ntohs(address->sin_port), std::move(registry)));
+  const unsigned poller = MHD_is_feature_supported(MHD_FEATURE_EPOLL) == MHD_YES
+                              ? MHD_USE_EPOLL
+                              : MHD_USE_POLL;
+  // From here on MHD owns `fd`: MHD_stop_daemon closes it, and so does a failed start.
+  server->daemon_ = MHD_start_daemon(
+      MHD_USE_INTERNAL_POLLING_THREAD | poller, /*port=*/0, /*apc=*/nullptr, nullptr, &Handle,
+      server->registry_.get(),
+      MHD_OPTION_LISTEN_SOCKET, static_cast<MHD_socket>(fd),
+      MHD_OPTION_CONNECTION_TIMEOUT, static_cast<unsigned int>(kConnectionTimeoutSeconds),
+      MHD_OPTION_CONNECTION_LIMIT, static_cast<unsigned int>(kConnectionLimit),
+      MHD_OPTION_PER_IP_CONNECTION_LIMIT, static_cast<unsigned int>(kPerIpConnectionLimit),
+      MHD_OPTION_CONNECTION_MEMORY_LIMIT, static_cast<size_t>(kConnectionMemoryBytes),
+      MHD_OPTION_THREAD_STACK_SIZE, static_cast<size_t>(kThreadStackBytes),
+      MHD_OPTION_END);
+  if (server->daemon_ == nullptr) {
+    return absl::UnavailableError(
+        absl::StrCat("metrics: could not start the HTTP daemon on ", bind_address));
+  }
+  return server;
 }
 
-MetricsHttpServer::MetricsHttpServer(int listen_fd, int port,
-                                     std::shared_ptr<prometheus::Registry> registry)
-    : listen_fd_(listen_fd), port_(port), registry_(std::move(registry)) {
-  thread_ = std::thread([this] { AcceptLoop(); });
-}
+MetricsHttpServer::MetricsHttpServer(int port, std::shared_ptr<prometheus::Registry> registry)
+    : port_(port), registry_(std::move(registry)) {}
 
 MetricsHttpServer::~MetricsHttpServer() {
-  stop_.store(true);
-  thread_.join();
-  ::close(listen_fd_);
-}
-
-void MetricsHttpServer::AcceptLoop() {
-  while (!stop_.load()) {
-    pollfd ready{listen_fd_, POLLIN, 0};
-    if (::poll(&ready, 1, kStopPollMs) <= 0) continue;
-    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-    if (fd < 0) continue;
-    ServeConnection(fd);
-    ::close(fd);
-  }
-}
-
-void MetricsHttpServer::ServeConnection(int fd) const {
-  std::string head;
-  const absl::Time deadline = absl::Now() + kRequestTimeout;
-  char buffer[2048];
-  while (head.find("\r\n\r\n") == std::string::npos) {
-    if (head.size() > kMaxRequestBytes) {
-      SendAll(fd, Response("431 Request Header Fields Too Large", "text/plain", "too large\n", true));
-      return;
-    }
-    const int left_ms = static_cast<int>(absl::ToInt64Milliseconds(deadline - absl::Now()));
-    pollfd readable{fd, POLLIN, 0};
-    if (left_ms <= 0 || ::poll(&readable, 1, left_ms) <= 0) {
-      SendAll(fd, Response("408 Request Timeout", "text/plain", "timeout\n", true));
-      return;
-    }
-    const ssize_t n = ::recv(fd, buffer, sizeof(buffer), 0);
-    if (n <= 0) return;
-    head.append(buffer, static_cast<size_t>(n));
-  }
-  SendAll(fd, Respond(head));
-}
-
-std::string MetricsHttpServer::Respond(const std::string& request_head) const {
-  const std::string request_line = request_head.substr(0, request_head.find("\r\n"));
-  std::vector<std::string> parts = absl::StrSplit(request_line, ' ');
-  if (parts.size() != 3) return Response("400 Bad Request", "text/plain", "bad request\n", true);
-  const std::string& method = parts[0];
-  const std::string path = parts[1].substr(0, parts[1].find('?'));
-  const bool head_only = method == "HEAD";
-  if (method != "GET" && !head_only) {
-    return Response("405 Method Not Allowed", "text/plain", "GET or HEAD only\n", true);
-  }
-  if (path == "/metrics") {
-    const std::string body = prometheus::TextSerializer().Serialize(registry_->Collect());
-    return Response("200 OK", "text/plain; version=0.0.4; charset=utf-8", body, !head_only);
-  }
-  if (path == "/") {
-    return Response("200 OK", "text/html", "<a href=\"/metrics\">/metrics</a>\n", !head_only);
-  }
-  return Response("404 Not Found", "text/plain", "not found; metrics are at /metrics\n", !head_only);
+  if (daemon_ != nullptr) MHD_stop_daemon(daemon_);
 }
 
 }  // namespace mambabev::server

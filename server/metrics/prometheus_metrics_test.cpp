@@ -145,9 +145,9 @@ TEST(MetricsHttpServerTest, ServesTheRegistryAtMetricsAndNothingElse) {
   EXPECT_EQ(head.substr(head.find("\r\n\r\n") + 4), "");
   EXPECT_EQ(HttpExchange(server->port(), "GET /sessions HTTP/1.1\r\n\r\n").rfind("HTTP/1.1 404", 0), 0u);
   EXPECT_EQ(HttpExchange(server->port(), "POST /metrics HTTP/1.1\r\n\r\n").rfind("HTTP/1.1 405", 0), 0u);
-  EXPECT_EQ(HttpExchange(server->port(), "garbage\r\n\r\n").rfind("HTTP/1.1 400", 0), 0u);
+  EXPECT_EQ(HttpExchange(server->port(), "garbage request\r\n\r\n").rfind("HTTP/1.1 400", 0), 0u);
   const std::string huge(10 << 10, 'x');
-  EXPECT_EQ(HttpExchange(server->port(), huge).rfind("HTTP/1.1 431", 0), 0u);
+  EXPECT_EQ(HttpExchange(server->port(), huge).rfind("HTTP/1.1 414", 0), 0u);
 }
 
 TEST(MetricsHttpServerTest, RefusesAMalformedOrTakenAddress) {

@@ -41,7 +41,9 @@ ABSL_FLAG(bool, forecasts, false,
           "stream: ask for motion forecasts (needs a model with the motion head, e.g. small-e2e)");
 ABSL_FLAG(bool, plan, false,
           "stream: ask for the planned ego trajectory (needs a model with the planning head)");
-ABSL_FLAG(int, attempts, 4, "attempts per call on UNAVAILABLE / RESOURCE_EXHAUSTED");
+ABSL_FLAG(int, attempts, 4,
+          "attempts per call on UNAVAILABLE / RESOURCE_EXHAUSTED with a retry hint (stream: "
+          "StreamScene calls when the server's stream limit refuses one)");
 
 namespace mambabev::client {
 namespace {

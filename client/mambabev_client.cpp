@@ -52,23 +52,29 @@ absl::Status ValidateOptions(const ClientOptions& o) {
   return absl::OkStatus();
 }
 
-bool Retryable(grpc::StatusCode code) {
-  return code == grpc::StatusCode::UNAVAILABLE || code == grpc::StatusCode::RESOURCE_EXHAUSTED;
-}
+}  // namespace
 
-// The server's retry-delay-ms trailing metadata, or 0.
-int64_t ServerRetryDelayMs(const grpc::ClientContext& context) {
+std::optional<int64_t> RetryDelayHintMs(const grpc::ClientContext& context) {
   const auto& trailers = context.GetServerTrailingMetadata();
   auto it = trailers.find(kRetryDelayMetadataKey);
   int64_t ms = 0;
   if (it == trailers.end() ||
       !absl::SimpleAtoi(absl::string_view(it->second.data(), it->second.size()), &ms)) {
-    return 0;
+    return std::nullopt;
   }
   return std::max<int64_t>(ms, 0);
 }
 
-int64_t BackoffMs(const RetryPolicy& policy, int failed_attempts, int64_t server_hint_ms) {
+absl::Status MessageTooLargeError(const grpc::Status& status, int client_max_message_bytes) {
+  return absl::ResourceExhaustedError(absl::StrCat(
+      "message larger than a gRPC size limit: a frame over the server's --max_message_bytes, or a "
+      "message over this client's max_message_bytes (", client_max_message_bytes,
+      " bytes); not retried: the same frame will never fit (send smaller or fewer images, or "
+      "raise the limit). gRPC: ",
+      status.error_message()));
+}
+
+int64_t RetryBackoffMs(const RetryPolicy& policy, int failed_attempts, int64_t server_hint_ms) {
   const double exponential = static_cast<double>(policy.initial_backoff_ms) *
                              std::pow(policy.multiplier, failed_attempts - 1);
   const double base = std::max(std::min(exponential, static_cast<double>(policy.max_backoff_ms)),
@@ -77,6 +83,8 @@ int64_t BackoffMs(const RetryPolicy& policy, int failed_attempts, int64_t server
   std::uniform_real_distribution<double> spread(1.0 - policy.jitter, 1.0 + policy.jitter);
   return static_cast<int64_t>(base * spread(rng));
 }
+
+namespace {
 
 // Runs `call(context, response)` with a fresh context per attempt, retrying as the header says.
 template <typename Response, typename Call>
@@ -91,9 +99,17 @@ absl::StatusOr<Response> CallWithRetry(const ClientOptions& options,
     Response response;
     status = call(&context, &response);
     if (status.ok()) return response;
-    if (!Retryable(status.error_code()) || attempt >= options.retry.max_attempts) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(
-        BackoffMs(options.retry, attempt, ServerRetryDelayMs(context))));
+    std::optional<int64_t> hint;
+    if (status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+      hint = RetryDelayHintMs(context);
+      // No hint: gRPC refused a message over a size limit; resending it cannot help.
+      if (!hint.has_value()) return MessageTooLargeError(status, options.max_message_bytes);
+    } else if (status.error_code() != grpc::StatusCode::UNAVAILABLE) {
+      break;
+    }
+    if (attempt >= options.retry.max_attempts) break;
+    std::this_thread::sleep_for(
+        std::chrono::milliseconds(RetryBackoffMs(options.retry, attempt, hint.value_or(0))));
   }
   return FromGrpcStatus(status);
 }

@@ -6,12 +6,22 @@
 // Every call carries `authorization: Bearer <token>` when a token is set, and
 // `x-mambabev-tenant` when a tenant is set (for servers without tokens).
 //
-// Retries (unary calls only): UNAVAILABLE and RESOURCE_EXHAUSTED are retried up to
-// RetryPolicy::max_attempts in all, waiting between attempts
+// Retries (unary calls): UNAVAILABLE, and RESOURCE_EXHAUSTED that carries the server's
+// `retry-delay-ms` trailing metadata, are retried up to RetryPolicy::max_attempts in all, waiting
+// between attempts (RetryBackoffMs)
 //   max(initial_backoff_ms * multiplier^(attempt-1), capped at max_backoff_ms, the server's
 //       `retry-delay-ms` hint), times a random factor in [1 - jitter, 1 + jitter].
-// Both codes mean the server changed nothing (or the frame will be refused as already seen:
+// Both mean the server changed nothing (or the frame will be refused as already seen:
 // OUT_OF_RANGE), so resending a frame is safe. Every other code is returned at once.
+//
+// RESOURCE_EXHAUSTED comes in two kinds, told apart by that trailing metadata:
+// - with `retry-delay-ms`: the server is overloaded (queue, sessions, frame rate, or, for a
+//   StreamScene call, its stream limit --max_concurrent_streams). Retryable after the hint.
+// - without it: gRPC itself ended the call because a message was larger than a size limit: a
+//   frame over the server's --max_message_bytes (the server never sees it), or a message over
+//   this client's ClientOptions::max_message_bytes. The same frame will never fit: it is not
+//   retried, and the error (MessageTooLargeError) says so. The same holds for a StreamScene call
+//   (SceneStream::Finish, scene_stream.h); in a stream this ends the whole call, not one frame.
 //
 // "Session unknown" policy: a Detect answered FAILED_PRECONDITION means the server does not know
 // the session (it was evicted, or this client was moved to another replica). The client does not
@@ -24,6 +34,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include <grpcpp/channel.h>
@@ -71,6 +82,18 @@ struct ClientOptions {
 
 // grpc::Status -> absl::Status with the same code and message.
 absl::Status FromGrpcStatus(const grpc::Status& status);
+
+// The server's `retry-delay-ms` hint in a finished call's trailing metadata (ms, >= 0), or
+// nullopt when the call carries none (or an unreadable one).
+std::optional<int64_t> RetryDelayHintMs(const grpc::ClientContext& context);
+
+// The error for a RESOURCE_EXHAUSTED without a retry hint (see the file comment): the same code,
+// and a message naming the size limits (the server's --max_message_bytes, this client's
+// `client_max_message_bytes`), saying that it is not retried, and ending with gRPC's own message.
+absl::Status MessageTooLargeError(const grpc::Status& status, int client_max_message_bytes);
+
+// The wait before attempt `failed_attempts` + 1, ms (the formula of the file comment, jittered).
+int64_t RetryBackoffMs(const RetryPolicy& policy, int failed_attempts, int64_t server_hint_ms);
 
 // Adds the metadata described in the file comment to a call's context (`session_id` may be "").
 void AddCallMetadata(const ClientOptions& options, const std::string& session_id,

@@ -17,11 +17,16 @@ namespace mambabev::client {
 namespace {
 
 // Answers Detect with the scripted statuses in turn (then OK), recording what each call carried.
+// RESOURCE_EXHAUSTED carries the `retry-delay-ms` hint unless SendHint(false).
 class ScriptedService final : public v1::MambaBEV::CallbackService {
  public:
   void Script(std::vector<grpc::Status> statuses) {
     absl::MutexLock lock(&mu_);
     script_.assign(statuses.begin(), statuses.end());
+  }
+  void SendHint(bool hint) {
+    absl::MutexLock lock(&mu_);
+    hint_ = hint;
   }
   struct Call {
     std::string metadata_session;
@@ -35,6 +40,7 @@ class ScriptedService final : public v1::MambaBEV::CallbackService {
   grpc::ServerUnaryReactor* Detect(grpc::CallbackServerContext* context, const v1::Frame* frame,
                                    v1::FrameResult* result) override {
     grpc::Status status = grpc::Status::OK;
+    bool hint = true;
     {
       absl::MutexLock lock(&mu_);
       auto it = context->client_metadata().find("x-session-id");
@@ -46,8 +52,9 @@ class ScriptedService final : public v1::MambaBEV::CallbackService {
         status = script_.front();
         script_.pop_front();
       }
+      hint = hint_;
     }
-    if (status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+    if (status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED && hint) {
       context->AddTrailingMetadata("retry-delay-ms", "3");
     }
     result->set_session_id(frame->session_id());
@@ -60,6 +67,7 @@ class ScriptedService final : public v1::MambaBEV::CallbackService {
   absl::Mutex mu_;
   std::deque<grpc::Status> script_ ABSL_GUARDED_BY(mu_);
   std::vector<Call> calls_ ABSL_GUARDED_BY(mu_);
+  bool hint_ ABSL_GUARDED_BY(mu_) = true;
 };
 
 class MambaBevClientTest : public ::testing::Test {
@@ -110,6 +118,23 @@ TEST_F(MambaBevClientTest, GivesUpAfterMaxAttemptsWithTheLastStatus) {
   EXPECT_EQ(result.status().code(), absl::StatusCode::kResourceExhausted);
   EXPECT_EQ(result.status().message(), "queue full");
   EXPECT_EQ(service_.calls().size(), 3u);
+}
+
+// RESOURCE_EXHAUSTED without the server's hint is gRPC's "message larger than max": not retried,
+// and the error names the size limit.
+TEST_F(MambaBevClientTest, DoesNotRetryResourceExhaustedWithoutTheRetryHint) {
+  service_.SendHint(false);
+  service_.Script({grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                "Received message larger than max (9000 vs. 4096)")});
+  absl::StatusOr<v1::FrameResult> result = client_->Detect(Frame("s"));
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(result.status().message().find("--max_message_bytes"), std::string::npos)
+      << result.status();
+  EXPECT_NE(result.status().message().find("not retried"), std::string::npos) << result.status();
+  EXPECT_NE(result.status().message().find("Received message larger than max (9000 vs. 4096)"),
+            std::string::npos)
+      << result.status();
+  EXPECT_EQ(service_.calls().size(), 1u);
 }
 
 TEST_F(MambaBevClientTest, DoesNotRetryOtherCodes) {

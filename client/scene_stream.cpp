@@ -6,7 +6,7 @@
 namespace mambabev::client {
 
 SceneStream::SceneStream(MambaBevClient* client, std::string session_id)
-    : session_id_(std::move(session_id)) {
+    : session_id_(std::move(session_id)), max_message_bytes_(client->options().max_message_bytes) {
   context_.set_deadline(std::chrono::system_clock::now() +
                         std::chrono::milliseconds(client->options().stream_timeout_ms));
   AddCallMetadata(client->options(), session_id_, &context_);
@@ -38,7 +38,12 @@ bool SceneStream::Read(v1::FrameResult* result) {
 
 absl::Status SceneStream::Finish() {
   finished_ = true;
-  return FromGrpcStatus(stream_->Finish());
+  const grpc::Status status = stream_->Finish();
+  if (status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+    retry_delay_ms_ = RetryDelayHintMs(context_);
+    if (!retry_delay_ms_.has_value()) return MessageTooLargeError(status, max_message_bytes_);
+  }
+  return FromGrpcStatus(status);
 }
 
 }  // namespace mambabev::client

@@ -7,12 +7,21 @@
 // "Session unknown" policy (see mambabev_client.h): a result with status FAILED_PRECONDITION marks
 // the session, and the next frame sent goes out with start_of_scene = true.
 //
+// Stream-level RESOURCE_EXHAUSTED (see mambabev_client.h) comes in two kinds, which Finish tells
+// apart: with the server's `retry-delay-ms` trailing metadata the stream was refused by the
+// server's stream limit (nothing was changed; retry_delay_ms() is set: open a new stream after it,
+// a bounded number of times); without it gRPC ended the call because a frame was larger than the
+// server's --max_message_bytes (or this client's max_message_bytes): Finish returns
+// MessageTooLargeError and retry_delay_ms() is empty: do not resend that frame.
+//
 // Threading: Send/CloseSend from one thread, Read from one (possibly other) thread; Finish once,
 // after Read returned false.
 #pragma once
 
 #include <atomic>
+#include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include <grpcpp/client_context.h>
@@ -39,8 +48,12 @@ class SceneStream {
   bool CloseSend();
   // Blocks for the next result. false: the stream has ended; call Finish.
   bool Read(v1::FrameResult* result);
-  // The stream's final status (same code and message as the server's).
+  // The stream's final status: the same code and message as the server's, except a
+  // RESOURCE_EXHAUSTED without a retry hint, which becomes MessageTooLargeError.
   absl::Status Finish();
+  // After Finish returned RESOURCE_EXHAUSTED: the server's retry hint (ms) when the stream may be
+  // opened again (the server's stream limit); empty otherwise (and for every other status).
+  std::optional<int64_t> retry_delay_ms() const { return retry_delay_ms_; }
   // Ends the call early; pending Send/Read return false.
   void Cancel() { context_.TryCancel(); }
 
@@ -53,6 +66,8 @@ class SceneStream {
   std::unique_ptr<grpc::ClientReaderWriter<v1::Frame, v1::FrameResult>> stream_;
   std::atomic<bool> restart_pending_{false};
   bool finished_ = false;
+  int max_message_bytes_;
+  std::optional<int64_t> retry_delay_ms_;
 };
 
 }  // namespace mambabev::client

@@ -1,10 +1,16 @@
 // mambabev-client stream and mambabev-loadgen as subprocesses against build/bin/mambabev-server
-// (small-e2e preset, random weights) on a synthetic scene made by the scene tools.
+// (small-e2e preset, random weights) on a synthetic scene made by the scene tools: outputs, and
+// the two stream-level RESOURCE_EXHAUSTED cases (a frame over the message size limit; the stream
+// limit).
 #include <gtest/gtest.h>
 
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -17,7 +23,9 @@
 
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "client/scene_stream.h"
 #include "tests/server_process.h"
 #include "tests/test_server.h"
 #include "tools/eval/e2e_predictions.h"
@@ -48,8 +56,30 @@ Output RunCommand(const std::string& command) {
   return out;
 }
 
+// Runs `command` through the shell, calling `on_line` with each line of its stdout as it comes;
+// returns the exit code (-1 when it did not exit normally).
+int RunCommandByLine(const std::string& command,
+                     const std::function<void(const std::string&)>& on_line) {
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) return -1;
+  char buffer[8192];
+  while (fgets(buffer, sizeof(buffer), pipe) != nullptr) on_line(buffer);
+  const int status = pclose(pipe);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
 std::vector<std::string> Lines(const std::string& text) {
   return absl::StrSplit(text, '\n', absl::SkipEmpty());
+}
+
+// Waits until `client`'s server reports SERVING; false after 60 s.
+bool AwaitServing(client::MambaBevClient& client) {
+  const absl::Time deadline = absl::Now() + absl::Seconds(60);
+  while (absl::Now() < deadline) {
+    if (client.CheckHealth().value_or(false)) return true;
+    absl::SleepFor(absl::Milliseconds(100));
+  }
+  return false;
 }
 
 class SceneClientsTest : public ::testing::Test {
@@ -64,8 +94,11 @@ class SceneClientsTest : public ::testing::Test {
                                   out, err);
     server_ = new testing::ServerProcess();
     // small-e2e: the small network with the motion and planning heads.
+    // A 2 MiB message limit: every frame of these tests fits (raw loadgen frames are ~0.5 MiB)
+    // but the oversized scene's does not.
     port_ = server_->Start({"--metrics_listen=", "--preset=small-e2e", "--threads=1",
-                            "--preprocess_threads=1", "--max_session_fps=0"});
+                            "--preprocess_threads=1", "--max_session_fps=0",
+                            "--max_message_bytes=" + std::to_string(kMaxMessageBytes)});
     if (port_ > 0) {
       std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port_);
       const absl::Time deadline = absl::Now() + absl::Seconds(60);
@@ -89,6 +122,8 @@ class SceneClientsTest : public ::testing::Test {
     ASSERT_GT(port_, 0) << server_->log();
     ASSERT_TRUE(serving_) << "never SERVING";
   }
+
+  static constexpr int kMaxMessageBytes = 2 << 20;
 
   static std::string SceneDir() { return (*dir_ / "scene").string(); }
   static std::string Server() { return "--server=127.0.0.1:" + std::to_string(port_); }
@@ -222,6 +257,107 @@ TEST_F(SceneClientsTest, StreamRefusesForecastsFromAModelWithoutTheHeadBeforeSen
             std::string::npos)
       << run.stdout_text;
   EXPECT_EQ(client->DescribeSession("no-head").status().code(), absl::StatusCode::kNotFound);
+}
+
+// A frame over the server's --max_message_bytes ends the stream RESOURCE_EXHAUSTED from gRPC
+// itself, without the retry hint: the command stops at once with an error naming the limit, and
+// neither reopens the stream nor resends the frame.
+TEST_F(SceneClientsTest, StreamStopsOnAFrameOverTheMessageSizeLimitWithoutResending) {
+  const fs::path scene_dir = *dir_ / "oversized-scene";
+  fs::remove_all(scene_dir);
+  fs::copy(SceneDir(), scene_dir, fs::copy_options::recursive);
+  const Scene scene = ReadScene(scene_dir.string()).value();
+  // Frame 0's first image: a JPEG header and 3 MiB of padding (gRPC refuses it before any decode).
+  const size_t big = 3u << 20;
+  {
+    std::ofstream image(scene_dir / scene.frames[0].cameras[0].image_path,
+                        std::ios::binary | std::ios::trunc);
+    image << std::string("\xFF\xD8\xFF\xE0", 4) << std::string(big, '\0');
+  }
+  const fs::path out = *dir_ / "stream-oversized-out";
+  const absl::Time start = absl::Now();
+  const Output run = RunCommand(std::string(MAMBABEV_CLIENT_BINARY) + " stream " + Server() +
+                                " --scene=" + scene_dir.string() + " --out=" + out.string() +
+                                " --session=e2e-oversized --attempts=4 2>&1");
+  const absl::Duration took = absl::Now() - start;
+  EXPECT_EQ(run.exit_code, 1) << run.stdout_text;
+  EXPECT_LT(took, absl::Seconds(20)) << run.stdout_text;
+  EXPECT_NE(run.stdout_text.find("0 results (0 OK), 1 stream call, stream RESOURCE_EXHAUSTED"),
+            std::string::npos)
+      << run.stdout_text;
+  EXPECT_NE(run.stdout_text.find("the server's --max_message_bytes"), std::string::npos)
+      << run.stdout_text;
+  EXPECT_NE(run.stdout_text.find("not retried"), std::string::npos) << run.stdout_text;
+  std::smatch largest;
+  ASSERT_TRUE(std::regex_search(run.stdout_text, largest,
+                                std::regex("the largest, frame 0, is ([0-9]+) bytes; not resent")))
+      << run.stdout_text;
+  EXPECT_GT(std::stoull(largest[1]), big);
+  EXPECT_EQ(run.stdout_text.find("reopening"), std::string::npos) << run.stdout_text;
+  // Nothing reached the service: the session was never started.
+  std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port_);
+  EXPECT_EQ(client->DescribeSession("e2e-oversized").status().code(),
+            absl::StatusCode::kNotFound);
+  // The library's unary call classifies the same way: one attempt, the same clear error.
+  const v1::ModelInfo info = client->GetModelInfo().value();
+  v1::Frame frame = testing::SceneFrame(info, "e2e-oversized-detect", 0, true);
+  frame.mutable_cameras(0)->set_data(std::string(big, '\0'));
+  std::unique_ptr<client::MambaBevClient> retrying = testing::ConnectTo(port_, /*max_attempts=*/4);
+  const absl::StatusOr<v1::FrameResult> result = retrying->Detect(frame);
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(result.status().message().find("not retried"), std::string::npos) << result.status();
+}
+
+// The server's stream limit refuses the stream with the retry hint: the command reopens it after
+// the hint and streams the whole scene.
+TEST_F(SceneClientsTest, StreamRefusedByTheStreamLimitIsReopenedAfterTheHint) {
+  testing::ServerProcess limited;
+  const int port = limited.Start({"--metrics_listen=", "--preset=small", "--threads=1",
+                                  "--preprocess_threads=1", "--max_session_fps=0",
+                                  "--max_concurrent_streams=1"});
+  ASSERT_GT(port, 0) << limited.log();
+  std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
+  ASSERT_TRUE(AwaitServing(*client)) << "never SERVING";
+  const v1::ModelInfo info = client->GetModelInfo().value();
+  // Holds the server's only stream until the command has been refused once.
+  auto held = std::make_unique<client::SceneStream>(client.get(), "holder");
+  ASSERT_TRUE(held->Send(testing::SceneFrame(info, "holder", 0, true)));
+  v1::FrameResult first;
+  ASSERT_TRUE(held->Read(&first));  // the stream is registered on the server
+  ASSERT_EQ(first.status().code(), 0) << first.status().message();
+  auto release = [&held] {
+    if (held == nullptr) return;
+    held->CloseSend();
+    for (v1::FrameResult r; held->Read(&r);) {
+    }
+    EXPECT_TRUE(held->Finish().ok());
+    held.reset();
+  };
+
+  const fs::path out = *dir_ / "stream-limited-out";
+  std::vector<std::string> lines;
+  int reopenings = 0;
+  const int exit_code = RunCommandByLine(
+      std::string(MAMBABEV_CLIENT_BINARY) + " stream --server=127.0.0.1:" +
+          std::to_string(port) + " --scene=" + SceneDir() + " --out=" + out.string() +
+          " --session=e2e-limited --max_detections=5 --attempts=10 2>&1",
+      [&](const std::string& line) {
+        lines.push_back(line);
+        if (line.find("reopening it in") != std::string::npos) {
+          ++reopenings;
+          release();
+        }
+      });
+  release();
+  const std::string text = absl::StrJoin(lines, "");
+  EXPECT_EQ(exit_code, 0) << text;
+  EXPECT_GE(reopenings, 1) << text;
+  EXPECT_NE(text.find("stream refused (RESOURCE_EXHAUSTED"), std::string::npos) << text;
+  EXPECT_NE(text.find("3 results (3 OK), " + std::to_string(reopenings + 1) +
+                      " stream calls, stream OK"),
+            std::string::npos)
+      << text;
+  EXPECT_EQ(client->DescribeSession("e2e-limited").value().frames_processed(), 3);
 }
 
 // The --json line(s) of a loadgen run.

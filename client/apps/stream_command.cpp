@@ -2,10 +2,13 @@
 
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
+#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -123,83 +126,142 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   const std::string session =
       options.session_id.empty() ? SessionIdFromName(scene->name) : options.session_id;
   const int n = static_cast<int>(scene->frames.size());
-  SceneStream stream(client, session);
-  std::mutex mu;
-  std::vector<Clock::time_point> sent_at;
-  std::string send_error;
-  std::thread writer([&] {
-    for (int i = 0; i < n; ++i) {
-      absl::StatusOr<v1::Frame> frame = SceneFrameToWire(scene->frames[i], options.scene_dir);
-      if (!frame.ok()) {
-        std::lock_guard<std::mutex> lock(mu);
-        send_error = frame.status().ToString();
-        break;
-      }
-      frame->set_start_of_scene(i == 0);
-      frame->mutable_options()->set_score_threshold(options.score_threshold);
-      frame->mutable_options()->set_max_detections(options.max_detections);
-      frame->mutable_options()->set_want_forecasts(options.forecasts);
-      frame->mutable_options()->set_want_plan(options.plan);
-      {
-        std::lock_guard<std::mutex> lock(mu);
-        sent_at.push_back(Clock::now());
-      }
-      if (!stream.Send(*std::move(frame))) break;
-    }
-    stream.CloseSend();
-  });
+  const int max_streams = client->options().retry.max_attempts;
 
+  // Per frame, set by the writer: when it was sent, and its size on the wire.
+  struct Sent {
+    Clock::time_point queued;
+    size_t bytes = 0;
+  };
+  std::vector<Sent> sent(n);
   SubmissionBuilder submission;
   E2ePredictionsBuilder e2e;
-  int received = 0, ok = 0;
-  v1::FrameResult result;
-  while (stream.Read(&result)) {
-    const Clock::time_point now = Clock::now();
-    const int i = received++;
-    if (i >= n) continue;  // a result without a frame: ignored, the stream is drained
-    double latency_ms = 0.0;
-    {
-      std::lock_guard<std::mutex> lock(mu);
-      if (i < static_cast<int>(sent_at.size())) {
-        latency_ms = std::chrono::duration<double, std::milli>(now - sent_at[i]).count();
+  int received = 0, ok = 0, streams = 0;
+  int frames_sent = 0;  // the frames [0, frames_sent) have a `sent` entry
+  std::string send_error;
+  absl::Status finish;
+  std::optional<int64_t> retry_delay_ms;
+  bool restart_next = false;
+  // One StreamScene call per pass; a stream refused by the server's stream limit (a retry hint) is
+  // opened again for the frames without a result, at most `max_streams` calls in all.
+  for (;;) {
+    ++streams;
+    const int first = received;
+    SceneStream stream(client, session);
+    std::mutex mu;
+    std::condition_variable changed;
+    struct Arrival {
+      v1::FrameResult result;
+      Clock::time_point at;
+    };
+    std::deque<Arrival> arrivals;
+    bool reads_done = false;
+    std::thread writer([&] {
+      for (int i = first; i < n; ++i) {
+        absl::StatusOr<v1::Frame> frame = SceneFrameToWire(scene->frames[i], options.scene_dir);
+        if (!frame.ok()) {
+          std::lock_guard<std::mutex> lock(mu);
+          send_error = frame.status().ToString();
+          break;
+        }
+        frame->set_start_of_scene(i == 0 || (i == first && restart_next));
+        frame->mutable_options()->set_score_threshold(options.score_threshold);
+        frame->mutable_options()->set_max_detections(options.max_detections);
+        frame->mutable_options()->set_want_forecasts(options.forecasts);
+        frame->mutable_options()->set_want_plan(options.plan);
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          sent[i] = {Clock::now(), frame->ByteSizeLong()};
+          frames_sent = std::max(frames_sent, i + 1);
+        }
+        if (!stream.Send(*std::move(frame))) break;
       }
-    }
-    out << ResultLine(i, result, latency_ms) << std::endl;
-    jsonl << ResultJson(result) << "\n";
-    const Frame& frame = scene->frames[i];
-    if (result.status().code() == 0) {
-      ++ok;
-      submission.Add(frame.sample_token, frame.ego_pose, result);
-      e2e.Add(frame.sample_token, result);
-    } else {
-      submission.AddEmpty(frame.sample_token);
-      e2e.Add(frame.sample_token, v1::FrameResult());
-    }
-    const std::vector<v1::Detection> detections(result.detections().begin(),
-                                                result.detections().end());
-    std::vector<BevBox> boxes, truth;
-    for (const v1::Detection& d : detections) boxes.push_back(BevBoxFromDetection(d));
-    if (frame.ground_truth) {
-      for (const GroundTruthBox& b : frame.ground_truth->boxes) {
-        truth.push_back(BevBoxFromGroundTruth(b));
+      stream.CloseSend();
+    });
+    // Reads and timestamps results as they arrive.
+    std::thread reader([&] {
+      v1::FrameResult result;
+      while (stream.Read(&result)) {
+        const Clock::time_point at = Clock::now();
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          arrivals.push_back({std::move(result), at});
+        }
+        changed.notify_all();
+        result.Clear();
       }
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        reads_done = true;
+      }
+      changed.notify_all();
+    });
+
+    for (;;) {
+      Arrival arrival;
+      Sent frame_sent;
+      const int i = received;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        changed.wait(lock, [&] { return !arrivals.empty() || reads_done; });
+        if (arrivals.empty()) break;
+        arrival = std::move(arrivals.front());
+        arrivals.pop_front();
+        if (i < n) frame_sent = sent[i];
+      }
+      ++received;
+      if (i >= n) continue;  // a result without a frame: ignored, the stream is drained
+      const v1::FrameResult& result = arrival.result;
+      const double latency_ms =
+          std::chrono::duration<double, std::milli>(arrival.at - frame_sent.queued).count();
+      out << ResultLine(i, result, latency_ms) << std::endl;
+      jsonl << ResultJson(result) << "\n";
+      const Frame& frame = scene->frames[i];
+      if (result.status().code() == 0) {
+        ++ok;
+        submission.Add(frame.sample_token, frame.ego_pose, result);
+        e2e.Add(frame.sample_token, result);
+      } else {
+        submission.AddEmpty(frame.sample_token);
+        e2e.Add(frame.sample_token, v1::FrameResult());
+      }
+      const std::vector<v1::Detection> detections(result.detections().begin(),
+                                                  result.detections().end());
+      std::vector<BevBox> boxes, truth;
+      for (const v1::Detection& d : detections) boxes.push_back(BevBoxFromDetection(d));
+      if (frame.ground_truth) {
+        for (const GroundTruthBox& b : frame.ground_truth->boxes) {
+          truth.push_back(BevBoxFromGroundTruth(b));
+        }
+      }
+      const cv::Mat bev = RenderBev(
+          boxes, truth, absl::StrFormat("%s  frame %d  %d detections", scene->name, i, boxes.size()),
+          options.bev, BevTrajectoriesFromResult(result));
+      const std::string stem = absl::StrFormat("%06d", i);
+      const bool written =
+          cv::imwrite((out_dir / "bev" / (stem + ".png")).string(), bev) &&
+          cv::imwrite((out_dir / "cameras" / (stem + ".jpg")).string(),
+                      RenderCameraMosaic(frame.cameras, ReadImages(frame, options.scene_dir),
+                                         detections, options.mosaic),
+                      {cv::IMWRITE_JPEG_QUALITY, 90});
+      if (!written) err << "mambabev-client stream: cannot write the pictures of frame " << i << "\n";
+      if (video.isOpened()) video.write(bev);
     }
-    const cv::Mat bev = RenderBev(
-        boxes, truth, absl::StrFormat("%s  frame %d  %d detections", scene->name, i, boxes.size()),
-        options.bev, BevTrajectoriesFromResult(result));
-    const std::string stem = absl::StrFormat("%06d", i);
-    const bool written =
-        cv::imwrite((out_dir / "bev" / (stem + ".png")).string(), bev) &&
-        cv::imwrite((out_dir / "cameras" / (stem + ".jpg")).string(),
-                    RenderCameraMosaic(frame.cameras, ReadImages(frame, options.scene_dir),
-                                       detections, options.mosaic),
-                    {cv::IMWRITE_JPEG_QUALITY, 90});
-    if (!written) err << "mambabev-client stream: cannot write the pictures of frame " << i << "\n";
-    if (video.isOpened()) video.write(bev);
+    reader.join();
+    writer.join();
+    received = std::min(received, n);
+    restart_next = stream.restart_pending();
+    finish = stream.Finish();
+    retry_delay_ms = stream.retry_delay_ms();
+    if (finish.ok() || !retry_delay_ms.has_value() || received >= n || !send_error.empty() ||
+        streams >= max_streams) {
+      break;
+    }
+    const int64_t wait = RetryBackoffMs(client->options().retry, streams, *retry_delay_ms);
+    err << "mambabev-client stream: stream refused (" << finish << "); reopening it in " << wait
+        << " ms (call " << streams + 1 << " of at most " << max_streams << ")" << std::endl;
+    std::this_thread::sleep_for(std::chrono::milliseconds(wait));
   }
-  writer.join();
-  received = std::min(received, n);
-  const absl::Status finish = stream.Finish();
   for (int i = received; i < n; ++i) submission.AddEmpty(scene->frames[i].sample_token);
   jsonl.close();
   bool submission_ok = submission.Write((out_dir / "submission.json").string());
@@ -208,10 +270,22 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   }
   if (video.isOpened()) video.release();
 
-  out << absl::StrFormat("%s: %d frames, %d results (%d OK), stream %s\n", session, n, received,
-                         ok, finish.ToString());
+  out << absl::StrFormat("%s: %d frames, %d results (%d OK), %d stream call%s, stream %s", session,
+                         n, received, ok, streams, streams == 1 ? "" : "s", finish.ToString());
+  out << "\n";
   if (!send_error.empty()) err << "mambabev-client stream: " << send_error << "\n";
   if (!finish.ok()) err << "mambabev-client stream: " << finish << "\n";
+  if (absl::IsResourceExhausted(finish) && !retry_delay_ms.has_value() && received < frames_sent) {
+    // gRPC refused a message over a size limit: name the largest frame that has no result.
+    int largest = received;
+    for (int i = received; i < frames_sent; ++i) {
+      if (sent[i].bytes > sent[largest].bytes) largest = i;
+    }
+    err << absl::StrFormat(
+        "mambabev-client stream: frames %d to %d have no result (frame %d is %d bytes); the "
+        "largest, frame %d, is %d bytes; not resent\n",
+        received, frames_sent - 1, received, sent[received].bytes, largest, sent[largest].bytes);
+  }
   if (!submission_ok || !jsonl) {
     err << "mambabev-client stream: cannot write under " << options.out_dir << "\n";
     return 2;

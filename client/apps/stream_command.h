@@ -11,6 +11,12 @@
 //                      the BEV plots then draw them too
 // NNNNNN is the frame's index in the scene.
 //
+// Stream-level RESOURCE_EXHAUSTED (scene_stream.h): refused by the server's stream limit (with a
+// retry hint), the stream is opened again after the hint for the frames without a result, at most
+// ClientOptions::retry.max_attempts calls in all (a line on `err` per reopening); a frame over a
+// size limit (no hint) ends the command with that error, naming the largest unanswered frame's
+// size, and nothing is resent.
+//
 // Exit status: 0 when every frame got an OK result; 1 when some frame failed or the stream ended
 // early; 2 for an unreadable scene, an output directory that cannot be written, or forecasts /
 // a plan asked of a model without that head (checked with GetModelInfo before streaming).

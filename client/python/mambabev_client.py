@@ -21,8 +21,15 @@ Error policy of a scene stream (the C++ client's, client/mambabev_client.h):
   frames in flight finish, waits the server's `retry_delay_ms` (or its own backoff), then resends
   the refused frames, at most `max_attempts` sends per frame. A refused frame older than a frame the
   server has since admitted can no longer be sent in order; its refusal is then its final result.
-- A stream refused as a whole with RESOURCE_EXHAUSTED (the server's stream limit) is reopened
-  after the `retry-delay-ms` trailing metadata hint; its unanswered frames are sent again.
+- A stream ended as a whole with RESOURCE_EXHAUSTED is one of two things, told apart by the
+  `retry-delay-ms` trailing metadata:
+  - with it, the server's stream limit (--max_concurrent_streams) refused the stream (nothing
+    changed): the stream is reopened after that delay (at least the client's own backoff), at most
+    `max_attempts` streams in all, and its unanswered frames are sent again;
+  - without it, gRPC ended the call because a frame was larger than the server's
+    --max_message_bytes (or this client's max_message_bytes): the frame will never fit, so nothing
+    is resent and stream_scene raises MessageTooLargeError (a grpc.RpcError) naming the limit and
+    the largest unanswered frame.
 """
 
 import argparse
@@ -269,6 +276,40 @@ class SceneResult:
                 f" total_ms={r.timings.total_us / 1000.0:.1f}")
 
 
+class MessageTooLargeError(grpc.RpcError):
+    """A StreamScene call ended RESOURCE_EXHAUSTED without the server's `retry-delay-ms` hint:
+    gRPC refused a frame over a size limit (the server's --max_message_bytes, or this client's
+    max_message_bytes). Not retryable: the same frame will never fit. code() and details() answer
+    as a grpc.RpcError's; `cause` is gRPC's own error; `frame_number` and `frame_bytes` name the
+    largest frame that had no result (None when none was in flight)."""
+
+    def __init__(self, cause, max_message_bytes, frame_number=None, frame_bytes=None):
+        super().__init__()
+        self.cause = cause
+        self.max_message_bytes = max_message_bytes
+        self.frame_number = frame_number
+        self.frame_bytes = frame_bytes
+        frame = "" if frame_number is None else (
+            f"; frame {frame_number} is {frame_bytes} bytes")
+        self._details = (
+            "message larger than a gRPC size limit: a frame over the server's "
+            f"--max_message_bytes, or a message over this client's max_message_bytes "
+            f"({max_message_bytes} bytes){frame}; not retried: the same frame will never fit "
+            f"(send smaller or fewer images, or raise the limit). gRPC: {cause.details()}")
+
+    def code(self):
+        return grpc.StatusCode.RESOURCE_EXHAUSTED
+
+    def details(self):
+        return self._details
+
+    def trailing_metadata(self):
+        return self.cause.trailing_metadata()
+
+    def __str__(self):
+        return f"RESOURCE_EXHAUSTED: {self._details}"
+
+
 class MambaBevClient:
     """A channel to one server and the service's calls. Raises grpc.RpcError on a failed call."""
 
@@ -280,6 +321,7 @@ class MambaBevClient:
         self.token = token
         self.tenant = tenant
         self.timeout_s = timeout_s
+        self.max_message_bytes = max_message_bytes
         options = [("grpc.max_send_message_length", max_message_bytes),
                    ("grpc.max_receive_message_length", max_message_bytes)]
         if ca_file:
@@ -367,7 +409,8 @@ class MambaBevClient:
 
         Every frame's session_id is set to `session_id`. At most `window` frames are in flight
         (the server holds a few per stream; see its --max_frames_in_flight_per_stream).
-        Stream-level failures other than a refused stream raise grpc.RpcError.
+        Stream-level failures other than a refused stream raise grpc.RpcError; a frame over a
+        message size limit raises MessageTooLargeError (not retried).
         """
         if window < 1 or max_attempts < 1:
             raise ValueError("window and max_attempts must be positive")
@@ -426,12 +469,24 @@ class MambaBevClient:
                         retry_delay_ms = None
                     send_more()
             except grpc.RpcError as e:
-                if e.code() != grpc.StatusCode.RESOURCE_EXHAUSTED or stream_sends >= max_attempts:
+                if e.code() != grpc.StatusCode.RESOURCE_EXHAUSTED:
                     raise
-                # The stream was refused (nothing changed): send its unanswered frames again.
+                hint_ms = _retry_delay_hint_ms(e)
+                if hint_ms is None:
+                    # No hint: gRPC refused a message over a size limit. Resending cannot help.
+                    largest = max(in_flight, key=lambda item: item[1].ByteSize(), default=None)
+                    raise MessageTooLargeError(
+                        e, self.max_message_bytes,
+                        None if largest is None else largest[0],
+                        None if largest is None else largest[1].ByteSize()) from e
+                if stream_sends >= max_attempts:
+                    raise
+                # The server's stream limit refused the stream (nothing changed): send its
+                # unanswered frames again after the hint.
                 todo = deque(sorted(list(todo) + [(n, f, s - 1) for n, f, s in in_flight],
                                     key=lambda item: item[0]))
-                time.sleep(_retry_delay_ms(e, initial_backoff_ms) / 1000.0)
+                backoff_ms = min(initial_backoff_ms * 2 ** (stream_sends - 1), max_backoff_ms)
+                time.sleep(max(hint_ms, backoff_ms) / 1000.0)
             finally:
                 if not half_closed:
                     requests.put(None)
@@ -446,14 +501,15 @@ class MambaBevClient:
                                            "admitted before it could be resent"))
 
 
-def _retry_delay_ms(error, default_ms):
+def _retry_delay_hint_ms(error):
+    """The server's `retry-delay-ms` trailing metadata of a failed call (ms), or None."""
     for key, value in error.trailing_metadata() or ():
         if key == "retry-delay-ms":
             try:
                 return max(int(value), 0)
             except ValueError:
-                break
-    return default_ms
+                return None
+    return None
 
 
 # ---- Command line -----------------------------------------------------------------------------

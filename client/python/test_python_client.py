@@ -100,11 +100,15 @@ class ServerProcess:
 
 
 class ServerBinaryTest(unittest.TestCase):
+    MAX_MESSAGE_BYTES = 2 << 20
+
     @classmethod
     def setUpClass(cls):
         require_server_binary()
+        # Every frame of these tests fits in 2 MiB (raw ones are ~0.5 MiB) but the oversized one.
         cls.server = ServerProcess(["--metrics_listen=", "--preset=small", "--threads=1",
-                                    "--max_session_fps=0"])
+                                    "--max_session_fps=0",
+                                    f"--max_message_bytes={cls.MAX_MESSAGE_BYTES}"])
         cls.client = mambabev_client.MambaBevClient(f"127.0.0.1:{cls.server.port}")
         try:
             cls.client.wait_until_serving(timeout_s=90.0)
@@ -186,6 +190,43 @@ class ServerBinaryTest(unittest.TestCase):
         self.assertEqual(outcomes[2].result.frame_index, 1)
         self.assertTrue(outcomes[2].result.used_history)
         self.client.end_session(session)
+
+    def test_frame_over_the_message_size_limit_is_not_resent(self):
+        # gRPC ends the stream RESOURCE_EXHAUSTED without the server's retry-delay-ms hint: the
+        # client must stop with a clear error rather than reopen the stream and resend the frame.
+        session = "py-e2e-oversized"
+        frames = self.scene(session, 2)
+        frames[0].cameras[0].data = bytes(3 << 20)  # never decoded: gRPC refuses the message
+        big = frames[0].ByteSize()
+        self.assertGreater(big, self.MAX_MESSAGE_BYTES)
+        calls = []
+        stream_scene = self.client.stub.StreamScene
+
+        def counting(*args, **kwargs):
+            calls.append(1)
+            return stream_scene(*args, **kwargs)
+
+        self.client.stub.StreamScene = counting
+        try:
+            started = time.monotonic()
+            with self.assertRaises(mambabev_client.MessageTooLargeError) as raised:
+                list(self.client.stream_scene(session, frames, max_attempts=4))
+            took = time.monotonic() - started
+        finally:
+            self.client.stub.StreamScene = stream_scene
+        error = raised.exception
+        self.assertIsInstance(error, grpc.RpcError)
+        self.assertEqual(error.code(), grpc.StatusCode.RESOURCE_EXHAUSTED)
+        self.assertIn("--max_message_bytes", error.details())
+        self.assertIn("not retried", error.details())
+        self.assertEqual(error.cause.code(), grpc.StatusCode.RESOURCE_EXHAUSTED)
+        self.assertEqual(error.frame_number, 0)
+        self.assertEqual(error.frame_bytes, big)
+        self.assertEqual(len(calls), 1)  # one stream: the frame was sent once
+        self.assertLess(took, 10.0)
+        with self.assertRaises(grpc.RpcError) as missing:
+            self.client.describe_session(session)  # nothing reached the service
+        self.assertEqual(missing.exception.code(), grpc.StatusCode.NOT_FOUND)
 
     def test_session_named_by_metadata_only(self):
         session = "py-e2e-metadata"
@@ -275,11 +316,13 @@ class SecureServerBinaryTest(unittest.TestCase):
 
 class FakeService(pb2_grpc.MambaBEVServicer):
     """StreamScene refusing the first `refuse_streams` streams (RESOURCE_EXHAUSTED with
-    retry-delay-ms trailing metadata) and the first `refuse_frames` frames it reads (per-frame
+    retry-delay-ms trailing metadata, or without it, as gRPC's own message size refusal, when
+    not `stream_hint`) and the first `refuse_frames` frames it reads (per-frame
     RESOURCE_EXHAUSTED with retry_delay_ms); other frames are admitted in timestamp order."""
 
-    def __init__(self, refuse_streams=0, refuse_frames=0, retry_delay_ms=20):
+    def __init__(self, refuse_streams=0, refuse_frames=0, retry_delay_ms=20, stream_hint=True):
         self.refuse_streams = refuse_streams
+        self.stream_hint = stream_hint
         self.refuse_frames = refuse_frames
         self.retry_delay_ms = retry_delay_ms
         self.session_ids = []  # x-session-id of each stream
@@ -291,8 +334,10 @@ class FakeService(pb2_grpc.MambaBEVServicer):
         self.session_ids.append(dict(context.invocation_metadata()).get("x-session-id"))
         if self.refuse_streams > 0:
             self.refuse_streams -= 1
-            context.set_trailing_metadata((("retry-delay-ms", str(self.retry_delay_ms)),))
-            context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "too many streams")
+            if self.stream_hint:
+                context.set_trailing_metadata((("retry-delay-ms", str(self.retry_delay_ms)),))
+                context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "too many streams")
+            context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "Received message larger than max")
         for frame in request_iterator:
             self.received.append(frame.timestamp_us)
             result = pb2.FrameResult(session_id=frame.session_id,
@@ -370,6 +415,17 @@ class RetryPolicyTest(unittest.TestCase):
         self.assertEqual([o.code for o in outcomes], [OK, OK])
         self.assertEqual([o.sends for o in outcomes], [1, 1])
         self.assertEqual(service.session_ids, ["py-fake", "py-fake"])
+
+    def test_refused_stream_without_the_hint_is_not_reopened(self):
+        service = FakeService(refuse_streams=1, stream_hint=False)
+        client = self.start(service)
+        with self.assertRaises(mambabev_client.MessageTooLargeError) as raised:
+            list(client.stream_scene("py-fake", self.frames(2), max_attempts=4))
+
+        self.assertEqual(raised.exception.code(), grpc.StatusCode.RESOURCE_EXHAUSTED)
+        self.assertIn("Received message larger than max", raised.exception.details())
+        self.assertEqual(service.session_ids, ["py-fake"])  # one stream
+        self.assertEqual(service.received, [])
 
     def test_health_response_parsing(self):
         self.assertEqual(mambabev_client._health_status(b""), 0)

@@ -7,6 +7,7 @@
 //                            [--score_threshold=S] [--max_detections=K] [--global]
 //   mambabev-client stream   --server=HOST:PORT --scene=DIR --out=DIR [--session=ID] [--video]
 //                            [--score_threshold=S] [--max_detections=K] [--forecasts] [--plan]
+//                            [--realtime]
 // `detect` sends a synthetic frame built from the server's model info (synthetic_frame.h).
 // `stream` sends a scene directory on one StreamScene call, prints a line per frame and writes
 // results, a nuScenes submission and pictures under --out (client/apps/stream_command.h).
@@ -41,6 +42,9 @@ ABSL_FLAG(bool, forecasts, false,
           "stream: ask for motion forecasts (needs a model with the motion head, e.g. small-e2e)");
 ABSL_FLAG(bool, plan, false,
           "stream: ask for the planned ego trajectory (needs a model with the planning head)");
+ABSL_FLAG(bool, realtime, false,
+          "stream: send each frame at its scene timestamp (frame k at start + ts_k - ts_0) "
+          "instead of as fast as the stream takes them");
 ABSL_FLAG(int, attempts, 4,
           "attempts per call on UNAVAILABLE / RESOURCE_EXHAUSTED with a retry hint (stream: "
           "StreamScene calls when the server's stream limit refuses one)");
@@ -111,6 +115,7 @@ int Stream(MambaBevClient& client) {
   options.max_detections = absl::GetFlag(FLAGS_max_detections);
   options.forecasts = absl::GetFlag(FLAGS_forecasts);
   options.plan = absl::GetFlag(FLAGS_plan);
+  options.realtime = absl::GetFlag(FLAGS_realtime);
   return RunStreamCommand(&client, options, std::cout, std::cerr);
 }
 

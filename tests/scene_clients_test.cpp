@@ -1,7 +1,7 @@
 // mambabev-client stream and mambabev-loadgen as subprocesses against build/bin/mambabev-server
-// (small-e2e preset, random weights) on a synthetic scene made by the scene tools: outputs, and
-// the two stream-level RESOURCE_EXHAUSTED cases (a frame over the message size limit; the stream
-// limit).
+// (small-e2e preset, random weights) on a synthetic scene made by the scene tools: outputs,
+// per-frame server and client latencies, --realtime pacing, and the two stream-level
+// RESOURCE_EXHAUSTED cases (a frame over the message size limit; the stream limit).
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -70,6 +70,18 @@ int RunCommandByLine(const std::string& command,
 
 std::vector<std::string> Lines(const std::string& text) {
   return absl::StrSplit(text, '\n', absl::SkipEmpty());
+}
+
+// The server / client / wait milliseconds of an OK result's line of `mambabev-client stream`.
+struct LineTimes {
+  double server_ms = -1, client_ms = -1, wait_ms = -1;
+};
+std::optional<LineTimes> TimesOfLine(const std::string& line) {
+  static const std::regex pattern(
+      "  server ([0-9.]+) ms  client ([0-9.]+) ms  wait ([0-9.]+) ms  batch ");
+  std::smatch m;
+  if (!std::regex_search(line, m, pattern)) return std::nullopt;
+  return LineTimes{std::stod(m[1]), std::stod(m[2]), std::stod(m[3])};
 }
 
 // Waits until `client`'s server reports SERVING; false after 60 s.
@@ -155,7 +167,18 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
     EXPECT_EQ(lines[i].rfind("frame 00000" + std::to_string(i) + "  detections 20", 0), 0u)
         << lines[i];
     EXPECT_NE(lines[i].find("inference"), std::string::npos) << lines[i];
+    // The server's latency and the client's round trip, apart: server <= client.
+    const std::optional<LineTimes> times = TimesOfLine(lines[i]);
+    ASSERT_TRUE(times.has_value()) << lines[i];
+    EXPECT_GT(times->server_ms, 0.0) << lines[i];
+    EXPECT_LE(times->server_ms, times->client_ms + 0.1) << lines[i];  // 0.1: the printed rounding
+    EXPECT_NEAR(times->wait_ms, times->client_ms - times->server_ms, 0.15) << lines[i];
   }
+  EXPECT_NE(lines[3].find("3 results (3 OK), 1 stream call, stream OK; server mean "),
+            std::string::npos)
+      << lines[3];
+  EXPECT_NE(lines[3].find(", client mean "), std::string::npos) << lines[3];
+  EXPECT_NE(lines[3].find(", wait mean "), std::string::npos) << lines[3];
 
   std::ifstream jsonl(out / "results.jsonl");
   std::vector<nlohmann::json> results;
@@ -257,6 +280,38 @@ TEST_F(SceneClientsTest, StreamRefusesForecastsFromAModelWithoutTheHeadBeforeSen
             std::string::npos)
       << run.stdout_text;
   EXPECT_EQ(client->DescribeSession("no-head").status().code(), absl::StatusCode::kNotFound);
+}
+
+// --realtime sends frame k at t0 + (ts_k - ts_0): three frames at 2 Hz take at least 1 s, and the
+// client's round trip is then the server's latency plus little waiting.
+TEST_F(SceneClientsTest, StreamRealtimeSendsAtTheScenesTimestamps) {
+  const Scene scene = ReadScene(SceneDir()).value();
+  ASSERT_EQ(scene.frames.size(), 3u);
+  const double span_s = (scene.frames[2].timestamp_us - scene.frames[0].timestamp_us) * 1e-6;
+  ASSERT_NEAR(span_s, 1.0, 1e-6);  // synth's default 2 Hz
+  const fs::path out = *dir_ / "stream-realtime-out";
+  const absl::Time start = absl::Now();
+  std::vector<absl::Duration> line_at;
+  std::vector<std::string> lines;
+  const int exit_code = RunCommandByLine(
+      std::string(MAMBABEV_CLIENT_BINARY) + " stream " + Server() + " --scene=" + SceneDir() +
+          " --out=" + out.string() + " --session=e2e-realtime --max_detections=5 --realtime",
+      [&](const std::string& line) {
+        line_at.push_back(absl::Now() - start);
+        lines.push_back(line);
+      });
+  const double wall_s = absl::ToDoubleSeconds(absl::Now() - start);
+  ASSERT_EQ(exit_code, 0) << absl::StrJoin(lines, "");
+  ASSERT_EQ(lines.size(), 4u) << absl::StrJoin(lines, "");
+  EXPECT_GE(wall_s, span_s);
+  // Frame 2 left the client no earlier than 1 s after frame 0; its result line can come no
+  // earlier than that after the command started.
+  EXPECT_GE(absl::ToDoubleSeconds(line_at[2]), span_s) << lines[2];
+  for (int i = 0; i < 3; ++i) {
+    const std::optional<LineTimes> times = TimesOfLine(lines[i]);
+    ASSERT_TRUE(times.has_value()) << lines[i];
+    EXPECT_LE(times->server_ms, times->client_ms + 0.1) << lines[i];
+  }
 }
 
 // A frame over the server's --max_message_bytes ends the stream RESOURCE_EXHAUSTED from gRPC

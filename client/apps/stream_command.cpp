@@ -48,8 +48,11 @@ double FrameRate(const Scene& scene) {
   return span_s > 0 ? (scene.frames.size() - 1) / span_s : 2.0;
 }
 
-// The line printed for frame `index`.
-std::string ResultLine(int index, const v1::FrameResult& result, double latency_ms) {
+double Ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
+
+// The line printed for frame `index`. `client_ms`: from queuing the frame for sending to its
+// result's arrival.
+std::string ResultLine(int index, const v1::FrameResult& result, double client_ms) {
   if (result.status().code() != 0) {
     return absl::StrFormat("frame %06d  error %s: %s", index, CodeName(result.status().code()),
                            result.status().message());
@@ -57,12 +60,28 @@ std::string ResultLine(int index, const v1::FrameResult& result, double latency_
   float top = 0.0f;
   for (const v1::Detection& d : result.detections()) top = std::max(top, d.score());
   const v1::StageTimings& t = result.timings();
+  const double server_ms = t.total_us() / 1e3;
   return absl::StrFormat(
-      "frame %06d  detections %d  top %.3f  latency %.1f ms  batch %d  queue %.1f ms  "
-      "preprocess %.1f ms  inference %.1f ms  server %.1f ms",
-      index, result.detections_size(), top, latency_ms, result.batch_size(), t.queue_us() / 1e3,
-      t.preprocess_us() / 1e3, t.inference_us() / 1e3, t.total_us() / 1e3);
+      "frame %06d  detections %d  top %.3f  server %.1f ms  client %.1f ms  wait %.1f ms  "
+      "batch %d  queue %.1f ms  preprocess %.1f ms  inference %.1f ms",
+      index, result.detections_size(), top, server_ms, client_ms,
+      std::max(0.0, client_ms - server_ms), result.batch_size(), t.queue_us() / 1e3,
+      t.preprocess_us() / 1e3, t.inference_us() / 1e3);
 }
+
+// Mean and maximum of a series, for the summary.
+struct Series {
+  double sum = 0.0, max = 0.0;
+  int count = 0;
+  void Add(double v) {
+    sum += v;
+    max = count == 0 ? v : std::max(max, v);
+    ++count;
+  }
+  std::string Text() const {
+    return absl::StrFormat("mean %.1f ms max %.1f ms", count > 0 ? sum / count : 0.0, max);
+  }
+};
 
 // The frame's camera images, BGR, decoded from their files (an empty Mat for one that fails).
 std::vector<cv::Mat> ReadImages(const Frame& frame, const std::string& scene_dir) {
@@ -128,7 +147,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   const int n = static_cast<int>(scene->frames.size());
   const int max_streams = client->options().retry.max_attempts;
 
-  // Per frame, set by the writer: when it was sent, and its size on the wire.
+  // Per frame, set by the writer: when it was queued for sending, and its size on the wire.
   struct Sent {
     Clock::time_point queued;
     size_t bytes = 0;
@@ -136,6 +155,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   std::vector<Sent> sent(n);
   SubmissionBuilder submission;
   E2ePredictionsBuilder e2e;
+  Series server_ms, client_ms, wait_ms;
   int received = 0, ok = 0, streams = 0;
   int frames_sent = 0;  // the frames [0, frames_sent) have a `sent` entry
   std::string send_error;
@@ -157,7 +177,16 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     std::deque<Arrival> arrivals;
     bool reads_done = false;
     std::thread writer([&] {
+      const Clock::time_point t0 = Clock::now();
       for (int i = first; i < n; ++i) {
+        if (options.realtime) {
+          // Frame i at t0 + (ts_i - ts_first): the scene's own pace.
+          const Clock::time_point due =
+              t0 + std::chrono::microseconds(scene->frames[i].timestamp_us -
+                                             scene->frames[first].timestamp_us);
+          std::unique_lock<std::mutex> lock(mu);
+          if (changed.wait_until(lock, due, [&] { return reads_done; })) break;
+        }
         absl::StatusOr<v1::Frame> frame = SceneFrameToWire(scene->frames[i], options.scene_dir);
         if (!frame.ok()) {
           std::lock_guard<std::mutex> lock(mu);
@@ -178,7 +207,8 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
       }
       stream.CloseSend();
     });
-    // Reads and timestamps results as they arrive.
+    // Reads and timestamps results as they arrive, so that drawing a result (below) does not
+    // count in the next one's latency.
     std::thread reader([&] {
       v1::FrameResult result;
       while (stream.Read(&result)) {
@@ -212,13 +242,16 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
       ++received;
       if (i >= n) continue;  // a result without a frame: ignored, the stream is drained
       const v1::FrameResult& result = arrival.result;
-      const double latency_ms =
-          std::chrono::duration<double, std::milli>(arrival.at - frame_sent.queued).count();
-      out << ResultLine(i, result, latency_ms) << std::endl;
+      const double round_trip_ms = Ms(arrival.at - frame_sent.queued);
+      out << ResultLine(i, result, round_trip_ms) << std::endl;
       jsonl << ResultJson(result) << "\n";
       const Frame& frame = scene->frames[i];
       if (result.status().code() == 0) {
         ++ok;
+        const double server = result.timings().total_us() / 1e3;
+        server_ms.Add(server);
+        client_ms.Add(round_trip_ms);
+        wait_ms.Add(std::max(0.0, round_trip_ms - server));
         submission.Add(frame.sample_token, frame.ego_pose, result);
         e2e.Add(frame.sample_token, result);
       } else {
@@ -272,6 +305,10 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
 
   out << absl::StrFormat("%s: %d frames, %d results (%d OK), %d stream call%s, stream %s", session,
                          n, received, ok, streams, streams == 1 ? "" : "s", finish.ToString());
+  if (ok > 0) {
+    out << absl::StrFormat("; server %s, client %s, wait %s", server_ms.Text(), client_ms.Text(),
+                           wait_ms.Text());
+  }
   out << "\n";
   if (!send_error.empty()) err << "mambabev-client stream: " << send_error << "\n";
   if (!finish.ok()) err << "mambabev-client stream: " << finish << "\n";

@@ -11,6 +11,17 @@
 //                      the BEV plots then draw them too
 // NNNNNN is the frame's index in the scene.
 //
+// Pacing: as fast as the stream takes them (the server's in-flight limit and gRPC flow control
+// hold the writer back), or with `realtime` at the scene's own timestamps: the first frame at
+// once, frame k at t0 + (timestamp_k - timestamp_0).
+//
+// The line of an OK result carries the server's latency (`server`: the result's
+// timings.total_us, admitted -> result ready), this client's round trip (`client`: the frame
+// queued for sending -> its result read) and their difference (`wait`: time the frame spent
+// before the server admitted it, in this client's send queue, gRPC flow control and on the
+// network, plus the result's way back), then the batch size and the server's stages. The summary
+// line gives the mean and maximum of the three over the OK results.
+//
 // Stream-level RESOURCE_EXHAUSTED (scene_stream.h): refused by the server's stream limit (with a
 // retry hint), the stream is opened again after the hint for the frames without a result, at most
 // ClientOptions::retry.max_attempts calls in all (a line on `err` per reopening); a frame over a
@@ -40,6 +51,7 @@ struct StreamCommandOptions {
   int max_detections = 0;
   bool forecasts = false;  // ask for forecasts per detection (FrameOptions.want_forecasts)
   bool plan = false;       // ask for the plan of each frame's command (FrameOptions.want_plan)
+  bool realtime = false;   // send each frame at its scene timestamp (see above)
   BevPlotOptions bev;
   MosaicOptions mosaic;
 };

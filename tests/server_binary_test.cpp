@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <csignal>
+#include <cstdio>
 #include <memory>
 #include <string>
 #include <thread>
@@ -53,11 +54,25 @@ struct StreamOutcome {
   absl::Status finish;
 };
 
-TEST(ServerBinaryTest, SigtermUnderLoadAnswersEveryAcceptedFrameInOrderAndExitsZero) {
+// The messages of a frame answered UNAVAILABLE because of the shutdown: read after the drain began
+// (the service's or the batcher's refusal), or admitted but not started by the drain's deadline.
+constexpr char kShuttingDown[] = "the server is shutting down";
+constexpr char kNotStartedByTheDeadline[] = "the server shut down before this frame ran";
+
+// SIGTERM in the middle of three busy streams. The drain either finishes every admitted frame
+// within --shutdown_grace_ms or, on a slow or loaded machine, passes its deadline and answers the
+// frames not started by then UNAVAILABLE (server/core/batcher.h Drain); server/main.cpp exits 0
+// in both cases and says which on stderr. What must hold either way: each stream's results answer
+// an in-order prefix of its frames, each frame at most once, every OK result before every
+// UNAVAILABLE one (both for the shutdown only), and the stream ends UNAVAILABLE (or OK once every
+// frame was answered after the client's half-close: the server refuses frames read during the
+// drain at once, so a fast writer may get all its frames answered).
+void SigtermUnderLoad(int64_t shutdown_grace_ms) {
   testing::ServerProcess process;
   const int port = process.Start({"--metrics_listen=", "--preset=small", "--threads=1",
                                   "--preprocess_threads=1", "--max_batch_size=3",
-                                  "--max_session_fps=0", "--shutdown_grace_ms=3000"});
+                                  "--max_session_fps=0",
+                                  "--shutdown_grace_ms=" + std::to_string(shutdown_grace_ms)});
   ASSERT_GT(port, 0) << process.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
   ASSERT_TRUE(AwaitServing(*client)) << "never SERVING";
@@ -67,7 +82,7 @@ TEST(ServerBinaryTest, SigtermUnderLoadAnswersEveryAcceptedFrameInOrderAndExitsZ
   constexpr int kFramesPerStream = 400;  // far more than run before the signal
   std::vector<StreamOutcome> outcomes(kStreams);
   absl::Mutex mu;
-  int answered = 0;
+  std::vector<int> answered(kStreams, 0);
   std::vector<std::thread> readers;
   for (int s = 0; s < kStreams; ++s) {
     readers.emplace_back([&, s] {
@@ -85,45 +100,93 @@ TEST(ServerBinaryTest, SigtermUnderLoadAnswersEveryAcceptedFrameInOrderAndExitsZ
       while (stream.Read(&r)) {
         out.results.push_back(r);
         absl::MutexLock lock(&mu);
-        ++answered;
+        ++answered[s];
       }
       writer.join();
       out.finish = stream.Finish();
     });
   }
   {
+    // Every stream under way (a result each), however slow the machine.
     absl::MutexLock lock(&mu);
-    auto some = [&answered]() { return answered >= kStreams; };
-    mu.Await(absl::Condition(&some));
+    auto all_started = [&answered]() {
+      for (int n : answered) {
+        if (n < 1) return false;
+      }
+      return true;
+    };
+    mu.Await(absl::Condition(&all_started));
   }
-  const int exit_status = process.Stop(SIGTERM, absl::Seconds(30));
+  // The drain takes at most the grace + 2 s of flushing + one batch; a generous bound.
+  const int exit_status = process.Stop(SIGTERM, absl::Seconds(60));
   for (std::thread& t : readers) t.join();
-  EXPECT_EQ(exit_status, 0);
-  EXPECT_NE(process.RestOfLog().find("every accepted frame answered"), std::string::npos);
+  EXPECT_EQ(exit_status, 0);  // both when the drain finished and when it passed its deadline
+  const std::string log = process.RestOfLog();
+  const bool drained = log.find("stopped (every accepted frame answered)") != std::string::npos;
+  const bool deadline_passed = log.find("stopped (drain deadline passed)") != std::string::npos;
+  EXPECT_NE(drained, deadline_passed) << log;
 
+  int ok = 0, unavailable = 0;
   for (int s = 0; s < kStreams; ++s) {
     const StreamOutcome& out = outcomes[s];
-    // The results answer a prefix of the frames sent, in order: a client resends exactly the
-    // frames after the last result to another replica. Nothing accepted is dropped silently.
-    ASSERT_GE(out.results.size(), 1u);
-    ASSERT_LE(static_cast<int>(out.results.size()), out.sent);
-    EXPECT_LT(static_cast<int>(out.results.size()), kFramesPerStream) << "the signal came too late";
+    // The results answer a prefix of the frames sent, in order, each frame once: a client resends
+    // exactly the frames after the last result to another replica. A lost, duplicated or
+    // reordered result shifts the timestamps below.
+    ASSERT_GE(out.results.size(), 1u) << "stream " << s;
+    ASSERT_LE(static_cast<int>(out.results.size()), out.sent) << "stream " << s;
     bool unavailable_seen = false;
+    int stream_ok = 0;
     for (size_t i = 0; i < out.results.size(); ++i) {
       const v1::FrameResult& r = out.results[i];
-      EXPECT_EQ(r.timestamp_us(), 1'000'000 + 500'000 * static_cast<int64_t>(i));
+      EXPECT_EQ(r.session_id(), "load-" + std::to_string(s));
+      EXPECT_EQ(r.timestamp_us(), 1'000'000 + 500'000 * static_cast<int64_t>(i))
+          << "stream " << s << " result " << i;
       if (r.status().code() == 0) {
+        ++ok;
+        ++stream_ok;
         EXPECT_FALSE(unavailable_seen) << "a frame ran after one was refused for the shutdown";
         EXPECT_EQ(r.frame_index(), static_cast<int64_t>(i));
-      } else {
-        EXPECT_EQ(r.status().code(), static_cast<int>(absl::StatusCode::kUnavailable))
-            << r.status().message();
-        unavailable_seen = true;
+        continue;
+      }
+      ++unavailable;
+      unavailable_seen = true;
+      ASSERT_EQ(r.status().code(), static_cast<int>(absl::StatusCode::kUnavailable))
+          << r.status().message();
+      const std::string& message = r.status().message();
+      const bool refused = message.rfind(kShuttingDown, 0) == 0;
+      const bool not_started = message == kNotStartedByTheDeadline;
+      EXPECT_TRUE(refused || not_started) << message;
+      // Only a drain that passed its deadline leaves admitted frames unstarted.
+      if (not_started) {
+        EXPECT_TRUE(deadline_passed) << log;
       }
     }
-    EXPECT_EQ(out.finish.code(), absl::StatusCode::kUnavailable) << out.finish;
-    EXPECT_EQ(out.finish.message(), "the server is shutting down");
+    EXPECT_LT(stream_ok, kFramesPerStream) << "the signal came too late";
+    // The stream ends UNAVAILABLE; or, when the server kept answering (refusing) frames until the
+    // client had sent its last one and half-closed, every frame has its result and the stream
+    // ends OK, as after any half-close.
+    if (out.finish.ok()) {
+      EXPECT_EQ(static_cast<int>(out.results.size()), kFramesPerStream) << "stream " << s;
+    } else {
+      EXPECT_EQ(out.finish.code(), absl::StatusCode::kUnavailable) << out.finish;
+      EXPECT_EQ(out.finish.message(), kShuttingDown);
+    }
   }
+  // Which way it went, for the log of a run on a slow machine.
+  std::printf("grace %lld ms: drain %s; %d OK and %d UNAVAILABLE results over %d streams\n",
+              static_cast<long long>(shutdown_grace_ms),
+              drained ? "finished in time" : "passed its deadline", ok, unavailable, kStreams);
+}
+
+// A 3 s grace: on a quiet machine the drain finishes in time; on a loaded one it may not.
+TEST(ServerBinaryTest, SigtermUnderLoadAnswersEveryAcceptedFrameInOrderAndExitsZero) {
+  SigtermUnderLoad(3000);
+}
+
+// No grace at all: the drain's deadline has passed when it starts, so (unless nothing was queued
+// at that instant) the frames not yet running are answered UNAVAILABLE; the same contract holds.
+TEST(ServerBinaryTest, SigtermWithoutGraceAnswersTheUnstartedFramesUnavailableInOrder) {
+  SigtermUnderLoad(0);
 }
 
 }  // namespace

@@ -43,6 +43,18 @@ foreach(test mambabev_train_trainer_test mambabev_train_detection_scoring_test)
     target_compile_definitions(${test} PRIVATE MAMBABEV_SCENE_BINARY="$<TARGET_FILE:mambabev-scene>")
   endif()
 endforeach()
+# The trainer test in two CTest entries of one binary (gtest filters): the three cases that train
+# for 20 steps, and the rest. OMP_WAIT_POLICY=PASSIVE: these tensors are small, so a step is
+# thousands of short OpenMP regions; with libgomp's default spin-waiting, on a loaded machine a
+# thread spins at every barrier for a partner that is not scheduled, which made the whole binary
+# 4-12x slower (213 s instead of 47 s at load 4-5 on 2 cores; OverfitsOneFrame 25-57 s instead of
+# 5 s). Passive threads sleep instead; the two threads, and the parallel code paths, stay.
 if(TARGET mambabev_train_trainer_test)
-  set_tests_properties(mambabev_train_trainer_test PROPERTIES TIMEOUT 600)
+  set(learning_cases "TrainerTest.OverfitsOneFrame:TrainerTest.EndToEndHeadsLowerTheirLossesOnOneFrame:TrainerTest.BFloat16AutocastTracksFloat32AndStillLearns")
+  set_tests_properties(mambabev_train_trainer_test PROPERTIES TIMEOUT 600 ENVIRONMENT
+                       "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=PASSIVE;GTEST_FILTER=-${learning_cases}")
+  add_test(NAME mambabev_train_trainer_learning_test
+           COMMAND mambabev_train_trainer_test --gtest_filter=${learning_cases})
+  set_tests_properties(mambabev_train_trainer_learning_test PROPERTIES TIMEOUT 600 ENVIRONMENT
+                       "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=PASSIVE")
 endif()

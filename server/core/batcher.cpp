@@ -16,6 +16,7 @@ struct Batcher::PendingFrame {
   uint64_t sequence = 0;
   FrameRequest request;  // image bytes released once preprocessed
   Callback done;
+  DecodedCallback decoded;  // may be null
   SessionHandle session;
   absl::Time admitted;    // clock_
   absl::Time ready_real;  // real time it became ready (for max_queue_delay_us)
@@ -99,7 +100,7 @@ int Batcher::queued_frames() const {
   return queued_;
 }
 
-absl::Status Batcher::Submit(FrameRequest frame, Callback done) {
+absl::Status Batcher::Submit(FrameRequest frame, Callback done, DecodedCallback decoded) {
   if (!done) return absl::InvalidArgumentError("Submit: the done callback must be set");
   absl::Status valid = validator_.Validate(frame);
   if (!valid.ok()) {
@@ -107,10 +108,10 @@ absl::Status Batcher::Submit(FrameRequest frame, Callback done) {
                                                             : RejectReason::kInvalidFrame);
     return valid;
   }
-  return Admit(std::move(frame), std::move(done));
+  return Admit(std::move(frame), std::move(done), std::move(decoded));
 }
 
-absl::Status Batcher::Admit(FrameRequest frame, Callback done) {
+absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback decoded) {
   absl::MutexLock lock(&mu_);
   if (draining_ || !status_.ok()) {
     observer_->OnRejected(RejectReason::kUnavailable);
@@ -135,6 +136,7 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done) {
   pending->sequence = next_sequence_++;
   pending->request = std::move(frame);
   pending->done = std::move(done);
+  pending->decoded = std::move(decoded);
   pending->session = *std::move(session);
   pending->admitted = clock_->Now();
   PendingFrame* raw = pending.get();
@@ -161,6 +163,9 @@ void Batcher::Preprocess(PendingFrame* frame) {
     }
   }
   for (CameraInput& camera : frame->request.cameras) std::string().swap(camera.data);
+  if (!frame->preprocess_status.ok()) sessions_->Retract(frame->session, frame->request.timestamp_us);
+  // Before the frame is marked ready, so `done` (on the worker) cannot have started.
+  if (frame->decoded) frame->decoded();
   absl::MutexLock lock(&mu_);
   frame->preprocessed = true;
   MarkReadyLocked(frame->session.get());

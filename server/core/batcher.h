@@ -13,6 +13,12 @@
 //       session_store.h), RESOURCE_EXHAUSTED (retryable) a full queue (max_queued_frames over all
 //       sessions, max_queued_frames_per_session) or no room for a new session, UNAVAILABLE while
 //       draining, after Drain(), or once the worker has failed.
+// Submit(frame, done, decoded): `decoded`, when set, is called once after an OK Submit, on a
+// preprocessing thread, when the frame's images have been decoded or refused (or skipped as
+// cancelled), and before `done`; it must be cheap and may call Submit. A frame whose images are
+// refused is retracted from its session before `decoded` runs (SessionStore::Retract), so a frame
+// submitted after `decoded` is admitted as if the refused one had never been sent: a stream that
+// waits for `decoded` before submitting the next frame loses nothing to a refused frame.
 // Errors through `done` after an OK Submit: INVALID_ARGUMENT an image that does not decode
 // (cameras[i].data); ABORTED the session was ended while the frame waited; INTERNAL the model
 // failed on the frame's batch; UNAVAILABLE the worker had failed before the frame ran, or Drain's
@@ -89,6 +95,7 @@ struct BatcherOptions {
 class Batcher {
  public:
   using Callback = std::function<void(absl::StatusOr<FrameResult>)>;
+  using DecodedCallback = std::function<void()>;
 
   // Starts the worker and the pool. INVALID_ARGUMENT naming the first invalid option or a missing
   // dependency. `sessions`, `observer` and `clock` must outlive the batcher.
@@ -101,8 +108,8 @@ class Batcher {
   Batcher(const Batcher&) = delete;
   Batcher& operator=(const Batcher&) = delete;
 
-  // See the file comment. `done` must be non-null.
-  absl::Status Submit(FrameRequest frame, Callback done);
+  // See the file comment. `done` must be non-null; `decoded` may be null.
+  absl::Status Submit(FrameRequest frame, Callback done, DecodedCallback decoded = nullptr);
 
   // Stops admitting (Submit answers UNAVAILABLE), lets every admitted frame finish and deliver its
   // result, then stops the worker. Frames that have not started by `deadline` (real time) get
@@ -126,7 +133,7 @@ class Batcher {
   Batcher(const BatcherOptions& options, FrameValidator validator, Preprocessor preprocessor,
           std::unique_ptr<InferenceModel> model, SessionStore* sessions, ServerObserver* observer,
           Clock* clock);
-  absl::Status Admit(FrameRequest frame, Callback done);
+  absl::Status Admit(FrameRequest frame, Callback done, DecodedCallback decoded);
   void Preprocess(PendingFrame* frame);
   void MarkReadyLocked(const SessionState* session) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void WorkerLoop();

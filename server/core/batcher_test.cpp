@@ -7,6 +7,7 @@
 #include <set>
 #include <thread>
 
+#include "absl/synchronization/notification.h"
 #include "server/core/fake_model.h"
 #include "server/core/test_frames.h"
 
@@ -414,6 +415,43 @@ TEST_F(BatcherTest, UndecodableImageFailsThroughItsCallbackInOrderAndLeavesTheSt
       << entries[1].result.status().message();
   EXPECT_EQ(entries[2].result->frame_index, 1);
   EXPECT_TRUE(entries[2].result->used_history);
+}
+
+// The `decoded` callback comes once per accepted frame, before `done`; once it has come for a
+// frame whose images are refused, the same timestamp is admitted again while the frames before
+// it are still waiting (the worker is held), and the session goes on as if it were never sent.
+TEST_F(BatcherTest, DecodedComesBeforeDoneAndARefusedImageIsRetractedAtOnce) {
+  Make(Options(2, 0));
+  const std::string header_only("\xFF\xD8\xFF\xC0\x00\x11\x08\x00\x04\x00\x08\x03"
+                                "\x01\x11\x00\x02\x11\x00\x03\x11\x00\xFF\xD9", 23);
+  FrameRequest broken = TestFrame("s", 3, false);
+  broken.cameras[0].encoding = ImageEncoding::kJpeg;
+  broken.cameras[0].data = header_only;
+  broken.cameras[0].width = broken.cameras[0].height = 0;
+  model_->Block();
+  absl::Notification broken_decoded;
+  std::atomic<bool> done_before_decoded{false};
+  ASSERT_TRUE(Submit(TestFrame("s", 1, true)).ok());
+  ASSERT_TRUE(Submit(TestFrame("s", 2, false)).ok());
+  auto done = [&](absl::StatusOr<FrameResult> r) {
+    if (!broken_decoded.HasBeenNotified()) done_before_decoded.store(true);
+    log_.For("s")(std::move(r));
+  };
+  ASSERT_TRUE(batcher_->Submit(broken, done, [&] { broken_decoded.Notify(); }).ok());
+  broken_decoded.WaitForNotification();
+  // Frames 1 and 2 have not finished: the worker is held.
+  EXPECT_TRUE(log_.entries().empty());
+  ASSERT_TRUE(Submit(TestFrame("s", 3, false)).ok());
+  model_->Unblock();
+  log_.WaitFor(4);
+  const auto entries = log_.entries();
+  EXPECT_FALSE(done_before_decoded.load());
+  EXPECT_EQ(entries[1].result->frame_index, 1);
+  EXPECT_EQ(entries[2].result.status().code(), absl::StatusCode::kInvalidArgument);
+  ASSERT_TRUE(entries[3].result.ok()) << entries[3].result.status();
+  EXPECT_EQ(entries[3].result->frame_index, 2);
+  EXPECT_TRUE(entries[3].result->used_history);
+  EXPECT_EQ(observer_.rejected().size(), 0u);
 }
 
 TEST_F(BatcherTest, ResultsCarryDetectionsAttributesGlobalBoxesAndTimings) {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <optional>
 
 #include "absl/strings/str_cat.h"
@@ -11,17 +12,24 @@
 
 namespace mambabev::server {
 
+// One admitted, unfinished frame of a session.
+struct AdmittedFrame {
+  int64_t timestamp_us = 0;
+  bool retracted = false;  // will not run (Retract): later frames are checked as if never sent
+};
+
 struct SessionState {
   std::string tenant;
   std::string session_id;
   absl::Time created;
   absl::Time last_active;
   bool ended = false;
-  int unfinished_frames = 0;  // admitted, not yet committed or aborted
+  // Frames admitted and not yet committed or aborted, in admission order (the batcher finishes a
+  // session's frames in that order, so CommitStep and AbortStep take the front).
+  std::deque<AdmittedFrame> unfinished;
   // Frame-rate token bucket (max_frames_per_second): tokens left at rate_refilled.
   double rate_tokens = 0.0;
   absl::Time rate_refilled;
-  std::optional<int64_t> last_admitted_timestamp_us;
   // Committed state of the current scene.
   int64_t scene_start_timestamp_us = -1;
   std::optional<Pose> previous_pose;  // of the last committed frame; none: no frame in this scene
@@ -33,6 +41,18 @@ struct SessionState {
 };
 
 namespace {
+
+// The timestamp the session's next frame must follow: its newest admitted frame that will still
+// run, else its last committed frame; none for a session that has neither.
+std::optional<int64_t> LastAdmittedTimestamp(const SessionState& s) {
+  for (auto it = s.unfinished.rbegin(); it != s.unfinished.rend(); ++it) {
+    if (!it->retracted) return it->timestamp_us;
+  }
+  if (s.previous_timestamp_us >= 0) return s.previous_timestamp_us;
+  return std::nullopt;
+}
+
+int UnfinishedFrames(const SessionState& s) { return static_cast<int>(s.unfinished.size()); }
 
 double Distance(const Pose& a, const Pose& b) {
   double sum = 0.0;
@@ -125,17 +145,17 @@ absl::StatusOr<SessionHandle> SessionStore::Admit(const FrameRequest& frame, int
     SessionCountChangedLocked();
   } else {
     SessionState& s = *it->second;
-    if (!frame.start_of_scene && s.last_admitted_timestamp_us.has_value() &&
-        frame.timestamp_us <= *s.last_admitted_timestamp_us) {
+    const std::optional<int64_t> last_admitted = LastAdmittedTimestamp(s);
+    if (!frame.start_of_scene && last_admitted.has_value() && frame.timestamp_us <= *last_admitted) {
       SetReason(reason, RejectReason::kStaleTimestamp);
       return absl::OutOfRangeError(absl::StrCat(
-          "timestamp_us: must be after the session's previous frame (", *s.last_admitted_timestamp_us,
-          "); was ", frame.timestamp_us));
+          "timestamp_us: must be after the session's previous frame (", *last_admitted, "); was ",
+          frame.timestamp_us));
     }
-    if (s.unfinished_frames >= max_queued_per_session) {
+    if (UnfinishedFrames(s) >= max_queued_per_session) {
       SetReason(reason, RejectReason::kSessionQueueFull);
       return absl::ResourceExhaustedError(absl::StrCat(
-          "session \"", frame.session_id, "\" already has ", s.unfinished_frames,
+          "session \"", frame.session_id, "\" already has ", UnfinishedFrames(s),
           " frames queued or running (max_queued_frames_per_session); retry after a result"));
     }
   }
@@ -149,8 +169,7 @@ absl::StatusOr<SessionHandle> SessionStore::Admit(const FrameRequest& frame, int
   }
   s.rate_tokens = tokens - 1.0;
   s.rate_refilled = now;
-  ++s.unfinished_frames;
-  s.last_admitted_timestamp_us = frame.timestamp_us;
+  s.unfinished.push_back(AdmittedFrame{frame.timestamp_us});
   s.last_active = now;
   return it->second;
 }
@@ -167,7 +186,7 @@ absl::Status SessionStore::MakeRoomLocked(RejectReason* reason) {
     if (options_.when_full == SessionsFullPolicy::kEvictLruIdle) {
       auto lru = sessions_.end();
       for (auto it = sessions_.begin(); it != sessions_.end(); ++it) {
-        if (it->second->unfinished_frames > 0) continue;
+        if (!it->second->unfinished.empty()) continue;
         if (lru == sessions_.end() || it->second->last_active < lru->second->last_active) lru = it;
       }
       if (lru != sessions_.end()) {
@@ -216,7 +235,7 @@ void SessionStore::CommitStep(const SessionHandle& session, const FrameRequest& 
                               const SessionStep& step, const at::Tensor& bev, FrameResult result) {
   absl::MutexLock lock(&mu_);
   SessionState& s = *session;
-  --s.unfinished_frames;
+  if (!s.unfinished.empty()) s.unfinished.pop_front();
   s.last_active = clock_->Now();
   if (s.ended) return;
   if (frame.start_of_scene && s.previous_pose.has_value()) {
@@ -239,14 +258,19 @@ void SessionStore::CommitStep(const SessionHandle& session, const FrameRequest& 
 void SessionStore::AbortStep(const SessionHandle& session) {
   absl::MutexLock lock(&mu_);
   SessionState& s = *session;
-  --s.unfinished_frames;
+  if (!s.unfinished.empty()) s.unfinished.pop_front();
   s.last_active = clock_->Now();
-  // With nothing admitted after it left, the session is as if the frame had never been sent:
-  // resending it (or another frame with its timestamp) is accepted.
-  if (s.unfinished_frames == 0) {
-    s.last_admitted_timestamp_us = s.previous_timestamp_us >= 0
-                                       ? std::optional<int64_t>(s.previous_timestamp_us)
-                                       : std::nullopt;
+}
+
+void SessionStore::Retract(const SessionHandle& session, int64_t timestamp_us) {
+  absl::MutexLock lock(&mu_);
+  // Two unfinished frames share a timestamp only across a start_of_scene; either one retracted
+  // leaves the same last admitted timestamp.
+  for (auto it = session->unfinished.rbegin(); it != session->unfinished.rend(); ++it) {
+    if (!it->retracted && it->timestamp_us == timestamp_us) {
+      it->retracted = true;
+      return;
+    }
   }
 }
 
@@ -273,10 +297,10 @@ SessionInfo SessionStore::InfoLocked(const SessionState& s, absl::Time now) cons
   info.frames_processed = s.frames_processed;
   info.frame_index = s.frame_index;
   info.last_timestamp_us = s.previous_timestamp_us;
-  info.last_admitted_timestamp_us = s.last_admitted_timestamp_us.value_or(-1);
+  info.last_admitted_timestamp_us = LastAdmittedTimestamp(s).value_or(-1);
   info.scene_start_timestamp_us = s.scene_start_timestamp_us;
   info.state_bytes = s.bev.defined() ? static_cast<int64_t>(s.bev.nbytes()) : 0;
-  info.queued_frames = s.unfinished_frames;
+  info.queued_frames = UnfinishedFrames(s);
   info.has_history = s.bev.defined();
   info.created = s.created;
   info.last_active = s.last_active;
@@ -333,7 +357,7 @@ int SessionStore::ReapIdleLocked() {
   const absl::Duration ttl = absl::Microseconds(options_.idle_ttl_us);
   std::vector<Key> idle;
   for (const auto& [key, s] : sessions_) {
-    if (s->unfinished_frames == 0 && now - s->last_active > ttl) idle.push_back(key);
+    if (s->unfinished.empty() && now - s->last_active > ttl) idle.push_back(key);
   }
   for (const Key& key : idle) EndLocked(key, SessionEndReason::kIdleTtl);
   return static_cast<int>(idle.size());

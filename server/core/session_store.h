@@ -3,14 +3,16 @@
 //
 // Lifecycle. A session is created by an admitted start_of_scene frame. Each admitted frame is
 // later either committed (its new BEV map, pose, timestamp and result replace the old ones) or
-// aborted (nothing changes). A session ends by End(), by the idle reaper, or by LRU eviction;
+// aborted (nothing changes); a frame known early not to run (its images do not decode) is
+// retracted at once, so the frames after it are admitted as if it had never been sent. A session ends by End(), by the idle reaper, or by LRU eviction;
 // frames still queued for an ended session fail with ABORTED at BeginStep.
 //
 // Admission rules (Admit), checked before anything changes:
 //   - unknown (tenant, session_id) without start_of_scene: FAILED_PRECONDITION telling the client
 //     to restart the scene with start_of_scene=true (e.g. after being rebalanced to this replica);
 //   - a timestamp not after the session's last admitted one (without start_of_scene, which begins
-//     a new scene at any timestamp): OUT_OF_RANGE (the frame could be valid later in no state of
+//     a new scene at any timestamp), counting only frames that will still run (not aborted or
+//     retracted ones) and else the last committed frame: OUT_OF_RANGE (the frame could be valid later in no state of
 //     this session; the code is distinct from malformed-frame INVALID_ARGUMENT);
 //   - the session already has max_queued_per_session frames admitted and unfinished:
 //     RESOURCE_EXHAUSTED;
@@ -151,10 +153,16 @@ class SessionStore {
   // `result` for GetLatest. `bev` [bev cells, embed_dims] float32 must own its storage.
   void CommitStep(const SessionHandle& session, const FrameRequest& frame, const SessionStep& step,
                   const at::Tensor& bev, FrameResult result);
-  // The frame failed or was dropped: the unfinished-frame count drops, and when no frame of the
-  // session is left unfinished its last admitted timestamp goes back to its last committed frame
-  // (so the frames that did not run may be sent again).
+  // The frame failed or was dropped: the unfinished-frame count drops, and nothing else changes.
+  // Its timestamp no longer counts as admitted (see Retract), so it may be sent again once no
+  // later frame of the session is admitted.
   void AbortStep(const SessionHandle& session);
+  // The admitted, unfinished frame with `timestamp_us` will not run (its images do not decode):
+  // from now on the session's next frame must only follow the newest admitted frame that will
+  // still run, or its last committed frame, as if this one had never been sent. It still counts
+  // as unfinished (queue limits) until its AbortStep. Precondition: CommitStep and AbortStep are
+  // called in the order the session's frames were admitted.
+  void Retract(const SessionHandle& session, int64_t timestamp_us);
 
   // ---- Queries (the caller's tenant; NOT_FOUND for absent and for other tenants' sessions) --
   absl::StatusOr<SessionInfo> Describe(const std::string& tenant, const std::string& session_id) const;

@@ -172,6 +172,49 @@ TEST_F(SessionStoreTest, NonIncreasingTimestampIsOutOfRangeAndChangesNothing) {
   EXPECT_TRUE(RunFrame(TestFrame("s", 2001, false), 1.0f).use_history);
 }
 
+// Frames admitted back to back: f1 (will run), f2 (its images do not decode: retracted), then f2
+// sent again with the same timestamp is admitted; f2's retraction does not let f1's timestamp
+// repeat; and a retracted frame still counts against the session's queue until it is aborted.
+TEST_F(SessionStoreTest, ARetractedFrameIsAsIfNeverSentButStillQueued) {
+  Make(SmallOptions());
+  RunFrame(TestFrame("s", 1000, true), 1.0f);
+  const FrameRequest f1 = TestFrame("s", 2000, false);
+  const FrameRequest f2 = TestFrame("s", 3000, false);
+  SessionHandle h1 = store_->Admit(f1, kQueue).value();
+  SessionHandle h2 = store_->Admit(f2, kQueue).value();
+  EXPECT_EQ(store_->Admit(f2, kQueue).status().code(), absl::StatusCode::kOutOfRange);
+  store_->Retract(h2, 3000);
+  EXPECT_EQ(store_->Describe("", "s")->last_admitted_timestamp_us, 2000);
+  EXPECT_EQ(store_->Admit(f1, kQueue).status().code(), absl::StatusCode::kOutOfRange);
+  SessionHandle again = store_->Admit(f2, kQueue).value();
+  EXPECT_EQ(store_->Describe("", "s")->queued_frames, 3);
+  EXPECT_EQ(store_->Describe("", "s")->last_admitted_timestamp_us, 3000);
+  // In admission order: f1 commits, the refused f2 aborts, the resent f2 commits.
+  SessionStep step = store_->BeginStep(h1, f1).value();
+  store_->CommitStep(h1, f1, step, torch::full({kCells, kDims}, 2.0f), FrameResult());
+  store_->AbortStep(h2);
+  EXPECT_EQ(store_->Describe("", "s")->last_admitted_timestamp_us, 3000);
+  step = store_->BeginStep(again, f2).value();
+  EXPECT_TRUE(step.use_history);
+  EXPECT_EQ(step.frame_index, 2);
+  store_->CommitStep(again, f2, step, torch::full({kCells, kDims}, 3.0f), FrameResult());
+  const SessionInfo info = store_->Describe("", "s").value();
+  EXPECT_EQ(info.queued_frames, 0);
+  EXPECT_EQ(info.frames_processed, 3);
+  EXPECT_EQ(info.last_admitted_timestamp_us, 3000);
+}
+
+// With every admitted frame retracted or aborted, the next frame must only follow the last
+// committed one.
+TEST_F(SessionStoreTest, RetractingTheOnlyPendingFrameFallsBackToTheLastCommitted) {
+  Make(SmallOptions());
+  RunFrame(TestFrame("s", 1000, true), 1.0f);
+  SessionHandle h = store_->Admit(TestFrame("s", 2000, false), kQueue).value();
+  store_->Retract(h, 2000);
+  EXPECT_EQ(store_->Describe("", "s")->last_admitted_timestamp_us, 1000);
+  EXPECT_TRUE(store_->Admit(TestFrame("s", 1500, false), kQueue).ok());
+}
+
 TEST_F(SessionStoreTest, SessionQueueBoundIsResourceExhaustedAndChangesNothing) {
   Make(SmallOptions());
   SessionHandle h = store_->Admit(TestFrame("s", 1, true), 2).value();

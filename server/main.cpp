@@ -69,6 +69,15 @@ ABSL_FLAG(std::string, auth_tokens_file, "",
           "file of \"<token> <tenant>\" lines: calls need \"authorization: Bearer <token>\" "
           "(empty: no auth, tenant from x-mambabev-tenant metadata)");
 ABSL_FLAG(int, max_concurrent_streams, 256, "open StreamScene calls; more get RESOURCE_EXHAUSTED");
+ABSL_FLAG(int64_t, max_frame_bytes_held, int64_t{1} << 30,
+          "encoded image bytes of frames read and not yet decoded, over all calls");
+ABSL_FLAG(int, stream_window_bytes, 2 << 20,
+          "HTTP/2 receive window of each stream: what a client may send ahead of the reads");
+ABSL_FLAG(int, max_streams_per_connection, 32, "streams one connection may have open at once");
+ABSL_FLAG(int64_t, transport_memory_bytes, int64_t{1} << 30,
+          "gRPC resource quota: bytes its transport may hold for received data");
+ABSL_FLAG(bool, warmup, true,
+          "run one batch of blank frames before serving (first-frame latency; memory bound)");
 ABSL_FLAG(double, max_session_fps, 50.0,
           "frames per second one session may send (a one-second burst); 0: no limit");
 
@@ -80,6 +89,11 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   o.listen_address = absl::GetFlag(FLAGS_listen);
   o.max_receive_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
   o.reflection = absl::GetFlag(FLAGS_reflection);
+  o.warmup = absl::GetFlag(FLAGS_warmup);
+  o.stream_window_bytes = absl::GetFlag(FLAGS_stream_window_bytes);
+  o.max_streams_per_connection = absl::GetFlag(FLAGS_max_streams_per_connection);
+  o.transport_memory_bytes = absl::GetFlag(FLAGS_transport_memory_bytes);
+  o.service.max_frame_bytes_held = absl::GetFlag(FLAGS_max_frame_bytes_held);
   o.tls.cert_file = absl::GetFlag(FLAGS_tls_cert_file);
   o.tls.key_file = absl::GetFlag(FLAGS_tls_key_file);
   o.tls.client_ca_file = absl::GetFlag(FLAGS_tls_client_ca_file);
@@ -111,8 +125,11 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   return o;
 }
 
+long long Mb(int64_t bytes) { return static_cast<long long>(bytes >> 20); }
+
 void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
   const v1::ModelInfo& m = *server.model_info();
+  const MemoryBound bound = server.memory_bound();
   std::fprintf(stderr,
                "mambabev-server listening on port %d\n"
                "  model      %s, %d cameras (%s), input %dx%d (content %dx%d), BEV %dx%d x %d, "
@@ -124,7 +141,9 @@ void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
                "when_full=%s\n"
                "  streams    max_frames_in_flight=%d max_message_bytes=%d reflection=%s "
                "max_concurrent_streams=%d max_session_fps=%g\n"
-               "  security   tls=%s auth=%s\n",
+               "  security   tls=%s auth=%s\n"
+               "  memory     bound %lld MB (base %lld + state %lld + frames %lld + transport %lld "
+               "+ results %lld MB)\n",
                server.port(), m.preset().c_str(), m.num_cameras(),
                absl::StrJoin(m.camera_names(), ",").c_str(), m.input_width(), m.input_height(),
                m.content_width(), m.content_height(), m.bev_w(), m.bev_h(), m.embed_dims(),
@@ -142,7 +161,9 @@ void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
                o.max_receive_message_bytes, o.reflection ? "on" : "off",
                o.service.max_concurrent_streams, o.sessions.max_frames_per_second,
                o.tls.cert_file.empty() ? "off" : (o.tls.client_ca_file.empty() ? "on" : "mutual"),
-               o.auth_tokens_file.empty() ? "off (tenant from metadata)" : "bearer tokens");
+               o.auth_tokens_file.empty() ? "off (tenant from metadata)" : "bearer tokens",
+               Mb(bound.total_bytes()), Mb(bound.base_bytes), Mb(bound.session_state_bytes),
+               Mb(bound.frame_bytes), Mb(bound.transport_bytes), Mb(bound.result_bytes));
 }
 
 // --model; else --preset / --config / --weights; else the built-in trained model.

@@ -15,6 +15,12 @@ endfunction()
 
 # The service over the core with FakeModel: streams, errors, watchers, sessions, overload, shutdown.
 mambabev_add_e2e_test(mambabev_e2e_grpc_service_test grpc_service_test.cpp)
+# Storms: refused and accepted frames on many streams, cancels, watchers, shutdown under load
+# (also built under ASan + UBSan and TSan by tests/sanitize).
+mambabev_add_e2e_test(mambabev_e2e_grpc_storm_test grpc_storm_test.cpp)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+target_link_libraries(mambabev_e2e_grpc_storm_test PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
+target_include_directories(mambabev_e2e_grpc_storm_test PRIVATE ${OpenCV_INCLUDE_DIRS})
 # TLS, mutual TLS, bearer tokens, tenant scoping and the stream limit (certificates by openssl).
 mambabev_add_e2e_test(mambabev_e2e_security_test security_test.cpp)
 # The real small-preset network end to end through gRPC.
@@ -47,6 +53,13 @@ target_compile_definitions(mambabev_e2e_scene_clients_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                            MAMBABEV_CLIENT_BINARY="$<TARGET_FILE:mambabev-client>"
                            MAMBABEV_LOADGEN_BINARY="$<TARGET_FILE:mambabev-loadgen>")
+# The server binary with the built-in model under loadgen's overload: its peak resident memory
+# stays under the bound it exports.
+mambabev_add_e2e_test(mambabev_e2e_memory_bound_test memory_bound_test.cpp)
+add_dependencies(mambabev_e2e_memory_bound_test mambabev-server mambabev-loadgen)
+target_compile_definitions(mambabev_e2e_memory_bound_test PRIVATE
+                           MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
+                           MAMBABEV_LOADGEN_BINARY="$<TARGET_FILE:mambabev-loadgen>")
 # The built-in trained model through the server binary and the client binary, scored.
 mambabev_add_e2e_test(mambabev_e2e_default_model_test default_model_test.cpp)
 add_dependencies(mambabev_e2e_default_model_test mambabev-server mambabev-client)
@@ -55,9 +68,13 @@ target_link_libraries(mambabev_e2e_default_model_test PRIVATE mambabev_synth mam
 target_compile_definitions(mambabev_e2e_default_model_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                            MAMBABEV_CLIENT_BINARY="$<TARGET_FILE:mambabev-client>")
-# The server core under AddressSanitizer + UndefinedBehaviorSanitizer (clang, a nested build that
-# links this build's model library), then the wire-frame fuzzer for 60 s from real frames. Serial:
-# it builds with every core.
-add_test(NAME mambabev_sanitizers_and_fuzzer
-         COMMAND ${PROJECT_SOURCE_DIR}/tools/sanitize.sh ${CMAKE_BINARY_DIR} 60)
-set_tests_properties(mambabev_sanitizers_and_fuzzer PROPERTIES TIMEOUT 1800 RUN_SERIAL TRUE)
+# The server core, the gRPC service and its storm tests under AddressSanitizer +
+# UndefinedBehaviorSanitizer (clang, a nested build that links this build's model library), then
+# the wire-frame fuzzer for 45 s from real frames; and the same tests under ThreadSanitizer, the
+# eight-stream storm three more times. Serial: each builds with every core.
+add_test(NAME mambabev_sanitize_address
+         COMMAND ${PROJECT_SOURCE_DIR}/tools/sanitize.sh address ${CMAKE_BINARY_DIR} 45)
+add_test(NAME mambabev_sanitize_thread
+         COMMAND ${PROJECT_SOURCE_DIR}/tools/sanitize.sh thread ${CMAKE_BINARY_DIR} 3)
+set_tests_properties(mambabev_sanitize_address mambabev_sanitize_thread PROPERTIES
+                     TIMEOUT 1800 RUN_SERIAL TRUE)

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cstdio>
 #include <memory>
 #include <string>
 #include <thread>
@@ -18,6 +19,7 @@
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
 #include "server/core/fake_model.h"
+#include "server/grpc/convert.h"
 #include "tests/test_server.h"
 
 namespace mambabev {
@@ -468,6 +470,53 @@ TEST_F(GrpcServiceTest, CancelDropsTheFramesNotYetRunAndANewStreamSendsThemAgain
     EXPECT_EQ(results[i].frame_index(), i + 1);
     EXPECT_TRUE(results[i].used_history());
   }
+}
+
+// A client that sends frames and never reads its results: its window (a tiny one here) fills,
+// its writes stop completing, and the stream stops reading once max_frames_in_flight_per_stream
+// results are unwritten, so it gets no more worker time; a reading stream meanwhile runs on.
+TEST_F(GrpcServiceTest, AStreamThatNeverReadsStopsRunningAtItsInFlightLimit) {
+  Start();
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 1024);
+  auto channel = grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(server_->port()),
+                                           grpc::InsecureChannelCredentials(), args);
+  auto stub = v1::MambaBEV::NewStub(channel);
+  grpc::ClientContext context;
+  context.AddMetadata(server::kSessionIdMetadataKey, "deaf");
+  auto stream = stub->StreamScene(&context);
+  constexpr int kOffered = 60;
+  std::thread writer([&] {
+    for (int i = 0; i < kOffered; ++i) {
+      if (!stream->Write(Frame("", i, i == 0))) break;
+    }
+  });
+  // Until the server stops running its frames (no change for 500 ms).
+  int64_t ran = 0;
+  while (true) {
+    absl::SleepFor(absl::Milliseconds(500));
+    absl::StatusOr<v1::SessionInfo> info = client_->DescribeSession("deaf");
+    const int64_t now = info.ok() ? info->frames_processed() : 0;
+    if (now > 0 && now == ran) break;
+    ran = now;
+  }
+  // A reading stream is served meanwhile.
+  absl::Status finish;
+  std::vector<v1::Frame> frames;
+  for (int i = 0; i < 5; ++i) frames.push_back(Frame("", i, i == 0));
+  EXPECT_EQ(StreamAll("hearing", std::move(frames), &finish).size(), 5u);
+  EXPECT_TRUE(finish.ok()) << finish;
+  const int64_t in_flight = testing::LoopbackOptions(kCameras).service.max_frames_in_flight_per_stream;
+  const int64_t result_bytes = client_->GetLatest("deaf")->ByteSizeLong();
+  // What ran: the results the client's 1 KiB window took, the in-flight limit's, and one write.
+  std::printf("a stream that never reads: %lld of %d frames ran (results of %lld bytes)\n",
+              static_cast<long long>(ran), kOffered, static_cast<long long>(result_bytes));
+  EXPECT_GE(ran, in_flight);
+  EXPECT_LE(ran, in_flight + 1 + 1024 / result_bytes + 1);
+  EXPECT_EQ(client_->DescribeSession("deaf")->frames_processed(), ran);
+  context.TryCancel();
+  writer.join();
 }
 
 TEST_F(GrpcServiceTest, ADetectPastItsDeadlineIsDroppedBeforeItRuns) {

@@ -85,6 +85,8 @@ class ServerProcess {
   }
 
   int metrics_port() const { return metrics_port_; }
+  // The process id; 0 once it has been waited for.
+  pid_t pid() const { return pid_; }
   // stderr up to the port line.
   const std::string& log() const { return log_; }
 

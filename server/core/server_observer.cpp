@@ -20,6 +20,8 @@ const char* ToString(RejectReason reason) {
       return "sessions_full";
     case RejectReason::kRateLimited:
       return "rate_limited";
+    case RejectReason::kFrameBytesFull:
+      return "frame_bytes_full";
     case RejectReason::kUnavailable:
       return "unavailable";
   }
@@ -67,6 +69,7 @@ absl::StatusCode StatusCodeOf(RejectReason reason) {
     case RejectReason::kSessionQueueFull:
     case RejectReason::kSessionsFull:
     case RejectReason::kRateLimited:
+    case RejectReason::kFrameBytesFull:
       return absl::StatusCode::kResourceExhausted;
     case RejectReason::kUnavailable:
       return absl::StatusCode::kUnavailable;

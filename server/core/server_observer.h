@@ -27,6 +27,7 @@ enum class RejectReason {
   kSessionQueueFull,  // RESOURCE_EXHAUSTED: max_queued_frames_per_session reached
   kSessionsFull,      // RESOURCE_EXHAUSTED: no room for a new session
   kRateLimited,       // RESOURCE_EXHAUSTED: the session sends faster than its frame-rate limit
+  kFrameBytesFull,    // RESOURCE_EXHAUSTED: the server holds max_frame_bytes_held of frames
   kUnavailable,       // UNAVAILABLE: draining, shut down, or the worker failed
 };
 
@@ -52,6 +53,19 @@ const char* ToString(SessionEndReason reason);
 const char* ToString(HistoryResetReason reason);
 // The status code a refusal for `reason` carries.
 absl::StatusCode StatusCodeOf(RejectReason reason);
+
+// The process's worst-case memory as its limits set it, bytes, by part (docs/operations.md,
+// "Memory bound"; computed by MambaBevServer::AttachModel).
+struct MemoryBound {
+  int64_t base_bytes = 0;           // resident once the model is loaded (and warmed up)
+  int64_t session_state_bytes = 0;  // the session store's cap on BEV state
+  int64_t frame_bytes = 0;          // max_frame_bytes_held, frames being converted, decoded images
+  int64_t transport_bytes = 0;      // gRPC's resource quota: received, unparsed data
+  int64_t result_bytes = 0;         // results waiting to be written, every stream at its limit
+  int64_t total_bytes() const {
+    return base_bytes + session_state_bytes + frame_bytes + transport_bytes + result_bytes;
+  }
+};
 
 class ServerObserver {
  public:
@@ -95,6 +109,10 @@ class ServerObserver {
   virtual void OnUnauthenticated() {}
   // The health status of the service changed (SERVING = true).
   virtual void OnServing(bool serving) {}
+  // Encoded bytes of the frames the service holds (FrameByteBudget), after a change.
+  virtual void OnFrameBytesHeld(int64_t bytes) {}
+  // The memory bound, once the model is attached.
+  virtual void OnMemoryBound(const MemoryBound& bound) {}
 };
 
 // An observer that ignores everything; lives for the whole process.

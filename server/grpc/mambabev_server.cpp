@@ -1,11 +1,18 @@
 #include "server/grpc/mambabev_server.h"
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <fstream>
+#include <thread>
 #include <utility>
+
+#include <ATen/ATen.h>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/security/server_credentials.h>
+#include <grpcpp/resource_quota.h>
 #include <grpcpp/server_builder.h>
 
 #include "absl/strings/str_cat.h"
@@ -21,6 +28,18 @@ absl::Status ValidateServerOptions(const ServerOptions& o) {
     return absl::InvalidArgumentError(absl::StrCat(
         "max_receive_message_bytes must be positive; was ", o.max_receive_message_bytes));
   }
+  if (o.stream_window_bytes <= 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("stream_window_bytes must be positive; was ", o.stream_window_bytes));
+  }
+  if (o.max_streams_per_connection <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "max_streams_per_connection must be positive; was ", o.max_streams_per_connection));
+  }
+  if (o.transport_memory_bytes <= 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("transport_memory_bytes must be positive; was ", o.transport_memory_bytes));
+  }
   if (o.result_flush_ms <= 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("result_flush_ms must be positive; was ", o.result_flush_ms));
@@ -30,6 +49,58 @@ absl::Status ValidateServerOptions(const ServerOptions& o) {
         "housekeeping_interval_ms must be positive; was ", o.housekeeping_interval_ms));
   }
   return ValidateServiceOptions(o.service);
+}
+
+// Upper bounds of one detection in a result (the C++ result, its message and its wire bytes
+// together): with motion forecasts (6 modes x 6 points, global coordinates too), and without.
+constexpr int64_t kMaxResultBytesPerForecastDetection = 4096;
+constexpr int64_t kMaxResultBytesPerDetection = 512;
+
+// What a client may make the transport hold: a fixed window per stream (no BDP growth), a
+// stream count per connection, and one quota over everything gRPC allocates for reading.
+void LimitTransportMemory(const ServerOptions& o, grpc::ServerBuilder* builder) {
+  builder->AddChannelArgument(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+  builder->AddChannelArgument(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, o.stream_window_bytes);
+  builder->AddChannelArgument(GRPC_ARG_MAX_CONCURRENT_STREAMS, o.max_streams_per_connection);
+  grpc::ResourceQuota quota("mambabev-transport");
+  quota.Resize(static_cast<size_t>(o.transport_memory_bytes));
+  builder->SetResourceQuota(quota);
+}
+
+// One batch of `batch` blank frames (zero images, every camera looking ahead) through `model`.
+absl::Status WarmUp(InferenceModel& model, const PreprocessorOptions& images, int64_t cameras,
+                    int batch) {
+  // Ego (x ahead, y left, z up) to a pinhole camera looking along x, focal length half the width.
+  const double f = images.image_width / 2.0;
+  const Mat4 ego2img = {{{images.image_width / 2.0, -f, 0.0, 0.0},
+                         {images.image_height / 2.0, 0.0, -f, 0.0},
+                         {1.0, 0.0, 0.0, 0.0},
+                         {0.0, 0.0, 0.0, 1.0}}};
+  at::Tensor projection = at::empty({cameras, 4, 4});
+  for (int64_t c = 0; c < cameras; ++c) {
+    for (int r = 0; r < 4; ++r) {
+      for (int k = 0; k < 4; ++k) projection[c][r][k] = ego2img[r][k];
+    }
+  }
+  std::vector<ModelSample> samples(static_cast<size_t>(batch));
+  for (int i = 0; i < batch; ++i) {
+    samples[i].session_id = "warmup-" + std::to_string(i);
+    samples[i].images = at::zeros({cameras, 3, images.image_height, images.image_width});
+    samples[i].ego2img = projection;
+  }
+  absl::StatusOr<std::vector<ModelResult>> results = model.Run(samples);
+  if (!results.ok()) {
+    return absl::InternalError(absl::StrCat("warm-up batch failed: ", results.status().message()));
+  }
+  return absl::OkStatus();
+}
+
+// Resident memory of this process, bytes (0 where /proc is not readable).
+int64_t ResidentBytes() {
+  std::ifstream statm("/proc/self/statm");
+  int64_t pages = 0, resident = 0;
+  if (!(statm >> pages >> resident)) return 0;
+  return resident * static_cast<int64_t>(sysconf(_SC_PAGESIZE));
 }
 
 }  // namespace
@@ -53,6 +124,7 @@ absl::StatusOr<std::unique_ptr<MambaBevServer>> MambaBevServer::Start(
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.listen_address, *credentials, &server->port_);
   builder.SetMaxReceiveMessageSize(options.max_receive_message_bytes);
+  LimitTransportMemory(options, &builder);
   builder.RegisterService(&server->service_);
   server->server_ = builder.BuildAndStart();
   if (server->server_ == nullptr || server->port_ == 0) {
@@ -96,9 +168,14 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
   }
   absl::StatusOr<FrameValidator> validator = FrameValidator::Create(validator_options);
   if (!validator.ok()) return validator.status();
-  absl::StatusOr<Preprocessor> preprocessor =
-      Preprocessor::Create(PreprocessorOptions::FromModelConfig(config));
+  const PreprocessorOptions image_options = PreprocessorOptions::FromModelConfig(config);
+  absl::StatusOr<Preprocessor> preprocessor = Preprocessor::Create(image_options);
   if (!preprocessor.ok()) return preprocessor.status();
+  if (options_.warmup) {
+    absl::Status warm = WarmUp(*model, image_options, config.num_cameras,
+                               options_.batcher.max_batch_size);
+    if (!warm.ok()) return warm;
+  }
   SessionStoreOptions session_options = options_.sessions;
   session_options.bev_elements = config.bev_h * config.bev_w * config.embed_dims;
   absl::StatusOr<std::unique_ptr<SessionStore>> sessions =
@@ -116,10 +193,47 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
       MakeModelInfo(config, validator_options.camera_names, weights_identity),
       options_.batcher.max_batch_size);
   core_.model_info.set_state_bytes_per_session(session_options.state_bytes_per_session());
+  const int64_t per_session = session_options.state_bytes_per_session();
+  memory_bound_ = ComputeMemoryBound(
+      config, image_options,
+      per_session * std::min<int64_t>(session_options.max_sessions,
+                                      session_options.max_state_bytes / per_session));
+  hub_.OnMemoryBound(memory_bound_);
   service_.Attach(&core_);
   attached_ = true;
   SetServing(true);
   return absl::OkStatus();
+}
+
+MemoryBound MambaBevServer::ComputeMemoryBound(const ModelConfig& config,
+                                               const PreprocessorOptions& images,
+                                               int64_t state_bytes_cap) const {
+  MemoryBound bound;
+  bound.base_bytes = ResidentBytes();
+  bound.session_state_bytes = state_bytes_cap;
+  // Frames held (the budget) and the messages gRPC has parsed whose OnReadDone is converting
+  // them, one per callback thread running at once.
+  const int64_t converting = 2 * std::max(1u, std::thread::hardware_concurrency());
+  // And the decoded images (float32) of every frame queued or in the running batch.
+  const int64_t decoded_bytes_per_frame = config.num_cameras * 3 * int64_t{images.image_height} *
+                                          images.image_width * int64_t{sizeof(float)};
+  bound.frame_bytes = options_.service.max_frame_bytes_held +
+                      converting * int64_t{options_.max_receive_message_bytes} +
+                      (options_.batcher.max_queued_frames + options_.batcher.max_batch_size) *
+                          decoded_bytes_per_frame;
+  bound.transport_bytes = options_.transport_memory_bytes;
+  // Every stream at its in-flight limit with results of every detection.
+  const int64_t per_detection = config.motion_head ? kMaxResultBytesPerForecastDetection
+                                                   : kMaxResultBytesPerDetection;
+  bound.result_bytes = int64_t{options_.service.max_concurrent_streams} *
+                       options_.service.max_frames_in_flight_per_stream * config.max_detections *
+                       per_detection;
+  return bound;
+}
+
+MemoryBound MambaBevServer::memory_bound() const {
+  absl::MutexLock lock(&mu_);
+  return memory_bound_;
 }
 
 const v1::ModelInfo* MambaBevServer::model_info() const {

@@ -33,6 +33,7 @@
 #include "server/core/clock.h"
 #include "server/core/frame_validator.h"
 #include "server/core/inference_model.h"
+#include "server/core/preprocessor.h"
 #include "server/core/server_observer.h"
 #include "server/core/session_store.h"
 #include "server/grpc/mambabev_service.h"
@@ -48,6 +49,18 @@ struct ServerOptions {
   // Largest request accepted, bytes (gRPC's default of 4 MiB is too small for six raw images).
   // Must be positive.
   int max_receive_message_bytes = 64 << 20;
+  // ---- Transport memory (docs/operations.md, "Memory bound") ----
+  // HTTP/2 receive window of each stream, bytes: what a client may send ahead of the service's
+  // reads. BDP probing is off, so the window never grows past it; a message larger than the
+  // window still arrives while its stream reads. Must be positive.
+  int stream_window_bytes = 2 << 20;
+  // Streams one connection may have open at once (HTTP/2 SETTINGS_MAX_CONCURRENT_STREAMS); a
+  // client's further streams wait in its library. Must be positive.
+  int max_streams_per_connection = 32;
+  // gRPC's ResourceQuota for the server: the bytes its transport may hold (received, not yet
+  // parsed data, read buffers). Under pressure gRPC shrinks windows, then closes connections.
+  // Must be positive.
+  int64_t transport_memory_bytes = int64_t{1} << 30;
   // Serve grpc.reflection.v1alpha (for grpcurl and friends).
   bool reflection = false;
   // TLS on the listening port (transport_security.h); all empty: plaintext.
@@ -56,6 +69,10 @@ struct ServerOptions {
   std::string auth_tokens_file;
   // See the file comment. Must be positive.
   int64_t housekeeping_interval_ms = 200;
+  // AttachModel runs one batch of max_batch_size blank frames through the model first, so the
+  // first client frame does not pay for allocation and the memory bound's base includes the
+  // forward pass's working memory (docs/operations.md, "Memory bound").
+  bool warmup = false;
   // After the drain, how long open streams may take to write their last results and status
   // before grpc::Server::Shutdown cancels them, milliseconds. Must be positive.
   int64_t result_flush_ms = 2000;
@@ -81,7 +98,8 @@ class MambaBevServer {
   MambaBevServer& operator=(const MambaBevServer&) = delete;
 
   // Serves `model` of `config` (weights named by `weights_identity`, see ModelInfo). Once.
-  // INVALID_ARGUMENT when an option does not fit the model.
+  // Reports the memory bound (MemoryBound, taking the process's resident memory now as its
+  // base) to the observer. INVALID_ARGUMENT when an option does not fit the model.
   absl::Status AttachModel(std::unique_ptr<InferenceModel> model, const ModelConfig& config,
                            const std::string& weights_identity);
 
@@ -89,6 +107,8 @@ class MambaBevServer {
   bool Shutdown(absl::Time deadline);
 
   int port() const { return port_; }
+  // Zero before AttachModel.
+  MemoryBound memory_bound() const;
   // null before AttachModel.
   SessionStore* sessions() const { return sessions_.get(); }
   Batcher* batcher() const { return batcher_.get(); }
@@ -98,6 +118,8 @@ class MambaBevServer {
   MambaBevServer(const ServerOptions& options, ServerObserver* observer, Clock* clock,
                  TenantAuthenticator auth);
   void SetServing(bool serving);
+  MemoryBound ComputeMemoryBound(const ModelConfig& config, const PreprocessorOptions& images,
+                                 int64_t state_bytes_cap) const;
   void Housekeeping();
 
   const ServerOptions options_;
@@ -109,8 +131,9 @@ class MambaBevServer {
   ServiceCore core_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
-  absl::Mutex mu_;
+  mutable absl::Mutex mu_;
   bool attached_ ABSL_GUARDED_BY(mu_) = false;
+  MemoryBound memory_bound_ ABSL_GUARDED_BY(mu_);
   bool shut_down_ ABSL_GUARDED_BY(mu_) = false;
   absl::Notification stop_housekeeping_;
   std::thread housekeeping_;

@@ -41,6 +41,10 @@ absl::Status ValidateServiceOptions(const ServiceOptions& o) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_concurrent_streams must be positive; was ", o.max_concurrent_streams));
   }
+  if (o.max_frame_bytes_held <= 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_frame_bytes_held must be positive; was ", o.max_frame_bytes_held));
+  }
   if (o.max_watch_buffer <= 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_watch_buffer must be positive; was ", o.max_watch_buffer));
@@ -55,7 +59,26 @@ absl::Status ValidateServiceOptions(const ServiceOptions& o) {
 
 MambaBevService::MambaBevService(const ServiceOptions& options, WatchHub* hub,
                                  TenantAuthenticator auth)
-    : options_(options), hub_(hub), auth_(std::move(auth)) {}
+    : options_(options),
+      hub_(hub),
+      auth_(std::move(auth)),
+      frame_bytes_(options.max_frame_bytes_held) {}
+
+absl::Status MambaBevService::TakeFrameBytes(int64_t bytes) {
+  if (!frame_bytes_.TryTake(bytes)) {
+    hub_->OnRejected(RejectReason::kFrameBytesFull);
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "the server holds ", frame_bytes_.held_bytes(), " bytes of frames not yet decoded and this "
+        "frame has ", bytes, " (max_frame_bytes_held ", frame_bytes_.limit_bytes(), "); retry shortly"));
+  }
+  hub_->OnFrameBytesHeld(frame_bytes_.held_bytes());
+  return absl::OkStatus();
+}
+
+void MambaBevService::GiveFrameBytes(int64_t bytes) {
+  frame_bytes_.Give(bytes);
+  hub_->OnFrameBytesHeld(frame_bytes_.held_bytes());
+}
 
 absl::StatusOr<std::string> MambaBevService::Authenticate(
     const grpc::CallbackServerContext& context) const {
@@ -124,11 +147,12 @@ absl::StatusOr<const ServiceCore*> MambaBevService::ReadyCore() const {
   return core;
 }
 
-absl::Status MambaBevService::Submit(FrameRequest frame, Batcher::Callback done) {
+absl::Status MambaBevService::Submit(FrameRequest frame, Batcher::Callback done,
+                                     Batcher::DecodedCallback decoded) {
   absl::StatusOr<const ServiceCore*> core = ReadyCore();
   if (!core.ok()) return core.status();
   if (shutting_down_.load()) return absl::UnavailableError("the server is shutting down");
-  return (*core)->batcher->Submit(std::move(frame), std::move(done));
+  return (*core)->batcher->Submit(std::move(frame), std::move(done), std::move(decoded));
 }
 
 void MambaBevService::FinishWith(grpc::CallbackServerContext* context,
@@ -190,14 +214,21 @@ grpc::ServerUnaryReactor* MambaBevService::Detect(grpc::CallbackServerContext* c
     hub_->OnRejected(RejectReason::kInvalidFrame);
     return FinishUnary(context, request.status());
   }
+  const int64_t bytes = EncodedBytes(*request);
+  absl::Status taken = TakeFrameBytes(bytes);
+  if (!taken.ok()) return FinishUnary(context, taken);
   auto* reactor = new DetectReactor();
   request->cancelled = reactor->cancelled();
   auto done = [this, context, reactor, result](absl::StatusOr<FrameResult> outcome) {
     if (outcome.ok()) ResultToProto(*outcome, result);
     FinishWith(context, reactor, outcome.status());
   };
-  absl::Status submitted = Submit(*std::move(request), std::move(done));
-  if (!submitted.ok()) FinishWith(context, reactor, submitted);
+  auto decoded = [this, bytes] { GiveFrameBytes(bytes); };
+  absl::Status submitted = Submit(*std::move(request), std::move(done), std::move(decoded));
+  if (!submitted.ok()) {
+    GiveFrameBytes(bytes);
+    FinishWith(context, reactor, submitted);
+  }
   return reactor;
 }
 

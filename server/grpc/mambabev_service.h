@@ -30,6 +30,7 @@
 #include "mambabev/v1/mambabev.grpc.pb.h"
 #include "server/core/batcher.h"
 #include "server/core/session_store.h"
+#include "server/grpc/frame_byte_budget.h"
 #include "server/grpc/tenant_auth.h"
 #include "server/grpc/watch_hub.h"
 
@@ -51,6 +52,11 @@ struct ServiceOptions {
   int max_watch_buffer = 1024;
   // Open StreamScene calls; one more is refused RESOURCE_EXHAUSTED. Must be positive.
   int max_concurrent_streams = 256;
+  // Encoded image bytes of the frames the service holds, read and not yet decoded, over all
+  // streams and Detect calls (frame_byte_budget.h); a frame that would pass it is refused
+  // RESOURCE_EXHAUSTED with the retry hint. Part of the memory bound (docs/operations.md).
+  // Must be positive.
+  int64_t max_frame_bytes_held = int64_t{1} << 30;
 };
 
 // What the service runs on once the model is loaded; owned by the caller, outliving the service's
@@ -101,7 +107,8 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
 
   // ---- For the stream reactors -------------------------------------------------------------
   // Batcher::Submit, or UNAVAILABLE while loading or shutting down (then `done` is never called).
-  absl::Status Submit(FrameRequest frame, Batcher::Callback done);
+  absl::Status Submit(FrameRequest frame, Batcher::Callback done,
+                      Batcher::DecodedCallback decoded = nullptr);
   // The caller's tenant (tenant_auth.h), counting refusals.
   absl::StatusOr<std::string> Authenticate(const grpc::CallbackServerContext& context) const;
   // UNAVAILABLE once EndCalls has run, RESOURCE_EXHAUSTED at max_concurrent_streams: then the
@@ -110,6 +117,11 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
   void UnregisterStream(StreamSceneReactor* reactor);
   // Blocks until every registered stream is done (OnDone) or `deadline`; whether all were.
   bool AwaitStreamsDone(absl::Time deadline);
+  // Takes `bytes` (EncodedBytes of a frame just read) from the frame budget: RESOURCE_EXHAUSTED
+  // naming the limit when it is spent. Give them back with GiveFrameBytes once the frame's
+  // images are decoded or the frame is refused.
+  absl::Status TakeFrameBytes(int64_t bytes);
+  void GiveFrameBytes(int64_t bytes);
   const ServiceOptions& options() const { return options_; }
   ServerObserver* observer() const { return hub_; }
 
@@ -139,6 +151,7 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
   const TenantAuthenticator auth_;
   std::atomic<const ServiceCore*> core_{nullptr};
   std::atomic<bool> shutting_down_{false};
+  FrameByteBudget frame_bytes_;
   absl::Mutex mu_;
   std::set<StreamSceneReactor*> streams_ ABSL_GUARDED_BY(mu_);
   bool calls_ended_ ABSL_GUARDED_BY(mu_) = false;

@@ -4,6 +4,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/grpc/convert.h"
+#include "server/grpc/frame_byte_budget.h"
+#include "server/grpc/handoff_annotations.h"
 #include "server/grpc/mambabev_service.h"
 
 namespace mambabev::server {
@@ -38,12 +40,15 @@ void StreamSceneReactor::EndUnpin() {
 }
 
 void StreamSceneReactor::OnReadDone(bool ok) {
+  TakeBackFromGrpc(&frame_);
+  // The read stays in flight until HandleFrame is done with frame_: a Pump from another thread
+  // meanwhile must not StartRead into it.
+  if (ok) HandleFrame();
   {
     absl::MutexLock lock(&mu_);
     reading_ = false;
     if (!ok) reads_done_ = true;
   }
-  if (ok) HandleFrame();
   Pump();
 }
 
@@ -54,45 +59,87 @@ void StreamSceneReactor::HandleFrame() {
   absl::StatusOr<FrameRequest> request =
       FrameFromProto(std::move(frame_), tenant_, metadata_session_id_);
   frame_.Clear();
-  if (request.ok()) request->cancelled = call_cancelled_;
   uint64_t sequence = 0;
-  absl::Status refused;
+  absl::Status refused = request.status();
   {
     absl::MutexLock lock(&mu_);
     sequence = next_sequence_++;
     slots_.emplace_back();
-    if (!request.ok()) {
-      refused = request.status();
-    } else if (session_id_.empty()) {
-      session_id_ = request->session_id;
-    } else if (request->session_id != session_id_) {
-      refused = absl::InvalidArgumentError(absl::StrCat(
-          "session_id: this stream carries session \"", session_id_, "\"; the frame names \"",
-          request->session_id, "\" (one stream per scene)"));
-    }
-    if (refused.ok()) ++pins_;  // held by the core's callback
+    if (refused.ok()) refused = CheckSessionLocked(request->session_id);
   }
-  if (refused.ok()) {
-    std::string session_id = request->session_id;
-    auto done = [this, sequence, session_id = std::move(session_id),
-                 timestamp_us](absl::StatusOr<FrameResult> result) {
-      v1::FrameResult wire;
-      if (result.ok()) {
-        ResultToProto(*result, &wire);
-      } else {
-        wire = ErrorResult(session_id, timestamp_us, result.status(),
-                           service_->options().overload_retry_delay_ms);
-      }
-      Complete(sequence, std::move(wire));
-      Unpin();
-    };
-    refused = service_->Submit(*std::move(request), std::move(done));
-    if (!refused.ok()) Unpin();  // the callback will never run
-  }
+  if (!refused.ok()) service_->observer()->OnRejected(RejectReason::kInvalidFrame);
+  const int64_t bytes = refused.ok() ? EncodedBytes(*request) : 0;
+  if (refused.ok()) refused = service_->TakeFrameBytes(bytes);  // counts its own refusal
   if (!refused.ok()) {
-    if (absl::IsInvalidArgument(refused)) service_->observer()->OnRejected(RejectReason::kInvalidFrame);
     Complete(sequence, ErrorResult(frame_session, timestamp_us, refused,
                                    service_->options().overload_retry_delay_ms));
+    return;
+  }
+  request->cancelled = call_cancelled_;
+  {
+    absl::MutexLock lock(&mu_);
+    ++pins_;  // held by the core's callback
+    if (decoding_) {
+      held_.emplace(HeldFrame{sequence, *std::move(request), bytes});
+      return;
+    }
+    decoding_ = true;
+  }
+  SubmitFrame(sequence, *std::move(request), bytes);
+}
+
+absl::Status StreamSceneReactor::CheckSessionLocked(const std::string& session_id) {
+  if (session_id_.empty()) {
+    session_id_ = session_id;
+  } else if (session_id != session_id_) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "session_id: this stream carries session \"", session_id_, "\"; the frame names \"",
+        session_id, "\" (one stream per scene)"));
+  }
+  return absl::OkStatus();
+}
+
+void StreamSceneReactor::SubmitFrame(uint64_t sequence, FrameRequest request, int64_t bytes) {
+  const std::string session_id = request.session_id;
+  const int64_t timestamp_us = request.timestamp_us;
+  auto done = [this, sequence, session_id, timestamp_us](absl::StatusOr<FrameResult> result) {
+    v1::FrameResult wire;
+    if (result.ok()) {
+      ResultToProto(*result, &wire);
+    } else {
+      wire = ErrorResult(session_id, timestamp_us, result.status(),
+                         service_->options().overload_retry_delay_ms);
+    }
+    Complete(sequence, std::move(wire));
+    Unpin();
+  };
+  // Runs before `done`, while its pin holds this reactor; the images' bytes are freed by then.
+  auto decoded = [this, bytes] {
+    service_->GiveFrameBytes(bytes);
+    OnDecoded();
+  };
+  const absl::Status refused =
+      service_->Submit(std::move(request), std::move(done), std::move(decoded));
+  if (refused.ok()) return;
+  // Neither callback will run. The batcher has counted its own refusal.
+  service_->GiveFrameBytes(bytes);
+  Complete(sequence, ErrorResult(session_id, timestamp_us, refused,
+                                 service_->options().overload_retry_delay_ms));
+  OnDecoded();
+  Unpin();
+}
+
+void StreamSceneReactor::OnDecoded() {
+  std::optional<HeldFrame> next;
+  {
+    absl::MutexLock lock(&mu_);
+    decoding_ = held_.has_value();
+    next.swap(held_);
+  }
+  if (next.has_value()) {
+    SubmitFrame(next->sequence, std::move(next->request), next->bytes);
+  } else {
+    Pump();  // a read may have waited for the held frame to leave
   }
 }
 
@@ -119,7 +166,7 @@ void StreamSceneReactor::Pump() {
     absl::MutexLock lock(&mu_);
     if (finished_) return;
     if (cancelled_) {
-      if (!writing_) {
+      if (!writing_ && !starting_read_) {
         finished_ = true;
         finish = grpc::Status::CANCELLED;
       }
@@ -132,22 +179,34 @@ void StreamSceneReactor::Pump() {
         writing_ = start_write = true;
       }
       const size_t in_flight = slots_.size() + writable_.size() + (writing_ ? 1 : 0);
-      if (!reading_ && !reads_done_ && !end_status_.has_value() &&
+      if (!reading_ && !held_.has_value() && !reads_done_ && !end_status_.has_value() &&
           in_flight < static_cast<size_t>(service_->options().max_frames_in_flight_per_stream)) {
-        reading_ = start_read = true;
+        reading_ = starting_read_ = start_read = true;
       }
-      if (!writing_ && in_flight == 0 && (reads_done_ || end_status_.has_value())) {
+      if (!writing_ && !starting_read_ && in_flight == 0 && (reads_done_ || end_status_.has_value())) {
         finished_ = true;
         finish = end_status_.value_or(grpc::Status::OK);
       }
     }
   }
-  if (start_write) StartWrite(&write_);
-  if (start_read) StartRead(&frame_);
+  if (start_write) {
+    HandOffToGrpc(&write_);
+    StartWrite(&write_);
+  }
+  if (start_read) {
+    HandOffToGrpc(&frame_);
+    StartRead(&frame_);
+    {
+      absl::MutexLock lock(&mu_);
+      starting_read_ = false;
+    }
+    Pump();  // a Finish may have waited for the read to be started
+  }
   if (finish.has_value()) Finish(*finish);
 }
 
 void StreamSceneReactor::OnWriteDone(bool ok) {
+  TakeBackFromGrpc(&write_);
   if (!ok) call_cancelled_->store(true);
   {
     absl::MutexLock lock(&mu_);

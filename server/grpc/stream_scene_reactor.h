@@ -1,8 +1,14 @@
 // One StreamScene call: reads frames, hands each to the core, writes one result per frame in the
 // order the frames arrived (a refused frame gets its error result in its place).
 //
-// Flow: at most one read and one write in flight. A frame read is converted and submitted at once;
-// the next read starts only while fewer than max_frames_in_flight_per_stream frames are
+// Flow: at most one read and one write in flight. The message a read fills (frame_) belongs to
+// gRPC from StartRead until OnReadDone and to OnReadDone until it has converted the frame: only
+// then does the read count as finished, so no other path (a write completing, a result, a decode
+// verdict) can start the next read into a frame still in use. A frame read is converted and
+// submitted at once unless the stream's previous frame is still being decoded: then it is held
+// (one at most; no read starts meanwhile) and submitted when that verdict arrives, so a frame
+// whose images are refused never makes the next one OUT_OF_RANGE (Batcher::Submit's `decoded`).
+// The next read starts only while fewer than max_frames_in_flight_per_stream frames are
 // unanswered or unwritten. Results arrive from the core's callbacks (worker thread) into ordered
 // slots; the filled prefix moves to the write queue.
 // Ending: after the client half-closes and every result is written, Finish(OK). A client cancel
@@ -12,7 +18,9 @@
 // state stays for a later stream. The service's
 // EndCalls stops reading and finishes with its status after the pending results.
 //
-// Lifetime: deleted after OnDone once no core callback or service call still holds a pin.
+// Lifetime: deleted after OnDone once no core callback or service call still holds a pin. Every
+// operation is started before Finish: a read decided under the lock holds Finish back until it
+// has been started.
 // Threading: every method may be called from any thread; gRPC operations start with no lock held.
 #pragma once
 
@@ -26,9 +34,11 @@
 #include <grpcpp/server_context.h>
 #include <grpcpp/support/server_callback.h>
 
+#include "absl/status/status.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 #include "mambabev/v1/mambabev.pb.h"
+#include "server/core/frame.h"
 
 namespace mambabev::server {
 
@@ -49,7 +59,16 @@ class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::F
   void OnDone() override;
 
  private:
+  // Converts frame_ (read by the caller's OnReadDone) and submits it, holds it, or answers it.
   void HandleFrame();
+  // The stream carries one session, fixed by its first convertible frame: INVALID_ARGUMENT for
+  // a frame naming another.
+  absl::Status CheckSessionLocked(const std::string& session_id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Hands `request` (slot `sequence`, pinned, `bytes` taken from the frame budget) to the core;
+  // the caller has set decoding_.
+  void SubmitFrame(uint64_t sequence, FrameRequest request, int64_t bytes);
+  // The previous frame's decode verdict: submits the held frame, if any, else lets reads go on.
+  void OnDecoded();
   // Stores the result of the frame with sequence number `sequence` and writes what is in order.
   void Complete(uint64_t sequence, v1::FrameResult result);
   // Starts the next write, read or Finish, as the state allows.
@@ -72,7 +91,19 @@ class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::F
   std::deque<absl::Time> writable_since_ ABSL_GUARDED_BY(mu_);  // when each became writable
   absl::Time write_since_ ABSL_GUARDED_BY(mu_);  // the same for the write in flight
   std::string session_id_ ABSL_GUARDED_BY(mu_);  // fixed by the stream's first convertible frame
+  // A submitted frame's decode verdict is pending; the frame read meanwhile waits in held_.
+  bool decoding_ ABSL_GUARDED_BY(mu_) = false;
+  struct HeldFrame {
+    uint64_t sequence;
+    FrameRequest request;
+    int64_t bytes;  // taken from the frame budget
+  };
+  std::optional<HeldFrame> held_ ABSL_GUARDED_BY(mu_);  // pinned like a submitted frame
+  // From StartRead until OnReadDone has finished with frame_.
   bool reading_ ABSL_GUARDED_BY(mu_) = false;
+  // A read decided under the lock and not yet started: Finish waits for it (an operation must
+  // never start after Finish).
+  bool starting_read_ ABSL_GUARDED_BY(mu_) = false;
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
   bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;

@@ -73,6 +73,8 @@ class WatchHub final : public ServerObserver {
   void OnStreamCount(int streams) override { next_->OnStreamCount(streams); }
   void OnUnauthenticated() override { next_->OnUnauthenticated(); }
   void OnServing(bool serving) override { next_->OnServing(serving); }
+  void OnFrameBytesHeld(int64_t bytes) override { next_->OnFrameBytesHeld(bytes); }
+  void OnMemoryBound(const MemoryBound& bound) override { next_->OnMemoryBound(bound); }
 
  private:
   // Pump() then Unpin() each reactor pinned by the caller; called without the hub's lock.

@@ -1,5 +1,7 @@
 #include "server/grpc/watch_session_reactor.h"
 
+#include "server/grpc/handoff_annotations.h"
+
 #include <utility>
 
 namespace mambabev::server {
@@ -57,11 +59,15 @@ void WatchSessionReactor::Pump() {
       action = Action::kFinish;
     }
   }
-  if (action == Action::kWrite) StartWrite(&event_);
+  if (action == Action::kWrite) {
+    HandOffToGrpc(&event_);
+    StartWrite(&event_);
+  }
   if (action == Action::kFinish) Finish(finish_status);
 }
 
 void WatchSessionReactor::OnWriteDone(bool ok) {
+  TakeBackFromGrpc(&event_);
   {
     absl::MutexLock lock(&mu_);
     writing_ = false;

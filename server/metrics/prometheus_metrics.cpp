@@ -104,6 +104,16 @@ PrometheusMetrics::PrometheusMetrics()
                           .Help("Open StreamScene calls")
                           .Register(*registry_)
                           .Add({})),
+      frame_bytes_held_(prometheus::BuildGauge()
+                            .Name("mambabev_frame_bytes_held")
+                            .Help("Encoded image bytes of frames read and not yet decoded")
+                            .Register(*registry_)
+                            .Add({})),
+      memory_bound_(prometheus::BuildGauge()
+                        .Name("mambabev_memory_bound_bytes")
+                        .Help("Worst-case resident memory as the limits set it, by part "
+                              "(docs/operations.md, Memory bound)")
+                        .Register(*registry_)),
       unauthenticated_(prometheus::BuildCounter()
                            .Name("mambabev_unauthenticated_calls_total")
                            .Help("Calls refused for a missing or invalid bearer token")
@@ -124,7 +134,7 @@ PrometheusMetrics::PrometheusMetrics()
   for (RejectReason reason :
        {RejectReason::kInvalidFrame, RejectReason::kMissingHead, RejectReason::kUnknownSession, RejectReason::kStaleTimestamp,
         RejectReason::kQueueFull, RejectReason::kSessionQueueFull, RejectReason::kSessionsFull,
-        RejectReason::kRateLimited, RejectReason::kUnavailable}) {
+        RejectReason::kRateLimited, RejectReason::kFrameBytesFull, RejectReason::kUnavailable}) {
     rejected_.Add({{"reason", ToString(reason)}});
   }
   for (SessionEndReason reason :
@@ -197,5 +207,19 @@ void PrometheusMetrics::OnStreamCount(int streams) { streams_active_.Set(streams
 void PrometheusMetrics::OnUnauthenticated() { unauthenticated_.Increment(); }
 
 void PrometheusMetrics::OnServing(bool serving) { serving_.Set(serving ? 1 : 0); }
+
+void PrometheusMetrics::OnFrameBytesHeld(int64_t bytes) {
+  frame_bytes_held_.Set(static_cast<double>(bytes));
+}
+
+void PrometheusMetrics::OnMemoryBound(const MemoryBound& bound) {
+  const std::pair<const char*, int64_t> parts[] = {
+      {"base", bound.base_bytes},           {"session_state", bound.session_state_bytes},
+      {"frames", bound.frame_bytes},        {"transport", bound.transport_bytes},
+      {"results", bound.result_bytes},      {"total", bound.total_bytes()}};
+  for (const auto& [part, bytes] : parts) {
+    memory_bound_.Add({{"part", part}}).Set(static_cast<double>(bytes));
+  }
+}
 
 }  // namespace mambabev::server

@@ -55,6 +55,8 @@ class PrometheusMetrics final : public ServerObserver {
   void OnStreamCount(int streams) override;
   void OnUnauthenticated() override;
   void OnServing(bool serving) override;
+  void OnFrameBytesHeld(int64_t bytes) override;
+  void OnMemoryBound(const MemoryBound& bound) override;
 
  private:
   static constexpr int kStatusCodes = 17;  // absl::StatusCode 0..16
@@ -80,6 +82,8 @@ class PrometheusMetrics final : public ServerObserver {
   prometheus::Gauge& worker_healthy_;
   prometheus::Gauge& serving_;
   prometheus::Gauge& streams_active_;
+  prometheus::Gauge& frame_bytes_held_;
+  prometheus::Family<prometheus::Gauge>& memory_bound_;
   prometheus::Counter& unauthenticated_;
   prometheus::Family<prometheus::Gauge>& model_info_;
 };

@@ -389,7 +389,7 @@ TEST_F(GrpcStormTest, WatchersEndingWhileTheirSessionsStream) {
 
 // Shutdown while eight streams send refused and accepted frames: every stream gets, in order,
 // one answer for each of a prefix of its frames: no OK after the first UNAVAILABLE, every refused
-// frame INVALID_ARGUMENT; then the stream ends UNAVAILABLE (or OK if it had finished).
+// frame INVALID_ARGUMENT; then the stream ends UNAVAILABLE or CANCELLED (or OK if it finished).
 TEST_F(GrpcStormTest, ShutdownUnderLoadAnswersEveryReadFrameOnceInOrder) {
   Start();
   constexpr int kFrames = 400;
@@ -429,8 +429,13 @@ TEST_F(GrpcStormTest, ShutdownUnderLoadAnswersEveryReadFrameOnceInOrder) {
         ASSERT_EQ(r.frame_index(), next_index++);
       }
     }
+    // A stream cut short ends UNAVAILABLE, or CANCELLED where the server's shutdown ended the
+    // call while the client was still sending (seen under ASan's timing); either way what it
+    // received is the in-order prefix checked above.
     if (out.results.size() < static_cast<size_t>(kFrames)) {
-      EXPECT_EQ(out.finish.error_code(), grpc::StatusCode::UNAVAILABLE) << out.finish.error_message();
+      EXPECT_TRUE(out.finish.error_code() == grpc::StatusCode::UNAVAILABLE ||
+                  out.finish.error_code() == grpc::StatusCode::CANCELLED)
+          << out.finish.error_code() << " " << out.finish.error_message();
     }
   }
 }

@@ -26,7 +26,6 @@ namespace mambabev {
 namespace {
 
 using server::FakeModel;
-using server::FakeModelOptions;
 
 constexpr int kCameras = 2;
 constexpr int kInvalidArgument = static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT);
@@ -54,14 +53,8 @@ class GrpcServiceTest : public ::testing::Test {
  protected:
   void Start(server::ServerOptions options = testing::LoopbackOptions(kCameras)) {
     server_ = server::MambaBevServer::Start(options, &streams_).value();
-    ModelConfig config = Preset("small");
-    config.num_cameras = kCameras;
-    FakeModelOptions fake;
-    fake.bev_cells = config.bev_h * config.bev_w;
-    fake.embed_dims = config.embed_dims;
-    auto model = std::make_unique<FakeModel>(fake);
-    model_ = model.get();
-    ASSERT_TRUE(server_->AttachModel(std::move(model), config, "fake-weights").ok());
+    model_ = testing::AttachFakeModel(*server_, kCameras);
+    ASSERT_NE(model_, nullptr);
     client_ = testing::ConnectTo(server_->port());
     model_info_ = client_->GetModelInfo().value();
   }

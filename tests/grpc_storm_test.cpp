@@ -36,7 +36,6 @@ namespace mambabev {
 namespace {
 
 using server::FakeModel;
-using server::FakeModelOptions;
 using server::RejectReason;
 
 constexpr int kCameras = 2;
@@ -89,14 +88,8 @@ class GrpcStormTest : public ::testing::Test {
  protected:
   void Start(server::ServerOptions options = StormOptions()) {
     server_ = server::MambaBevServer::Start(options, &observer_).value();
-    ModelConfig config = Preset("small");
-    config.num_cameras = kCameras;
-    FakeModelOptions fake;
-    fake.bev_cells = config.bev_h * config.bev_w;
-    fake.embed_dims = config.embed_dims;
-    auto model = std::make_unique<FakeModel>(fake);
-    model_ = model.get();
-    ASSERT_TRUE(server_->AttachModel(std::move(model), config, "fake-weights").ok());
+    model_ = testing::AttachFakeModel(*server_, kCameras);
+    ASSERT_NE(model_, nullptr);
     client_ = testing::ConnectTo(server_->port());
     model_info_ = client_->GetModelInfo().value();
     base_ = testing::SceneFrame(model_info_, "", 0, false);

@@ -11,6 +11,7 @@
 #include "client/mambabev_client.h"
 #include "client/synthetic_frame.h"
 #include "model/core/config.h"
+#include "server/core/fake_model.h"
 #include "server/core/frame_validator.h"
 #include "server/grpc/mambabev_server.h"
 
@@ -27,6 +28,21 @@ inline server::ServerOptions LoopbackOptions(int cameras) {
   const auto& names = server::NuScenesCameraNames();
   o.validator.camera_names.assign(names.begin(), names.begin() + cameras);
   return o;
+}
+
+// Attaches a FakeModel shaped like the small preset with `cameras` cameras to `server` and
+// returns it (owned by the server); nullptr when AttachModel fails (the test's assertion says why).
+inline server::FakeModel* AttachFakeModel(server::MambaBevServer& server, int cameras) {
+  ModelConfig config = Preset("small");
+  config.num_cameras = cameras;
+  server::FakeModelOptions fake;
+  fake.bev_cells = config.bev_h * config.bev_w;
+  fake.embed_dims = config.embed_dims;
+  auto model = std::make_unique<server::FakeModel>(fake);
+  server::FakeModel* raw = model.get();
+  const absl::Status attached = server.AttachModel(std::move(model), config, "fake-weights");
+  EXPECT_TRUE(attached.ok()) << attached;
+  return attached.ok() ? raw : nullptr;
 }
 
 inline std::unique_ptr<client::MambaBevClient> ConnectTo(int port, int max_attempts = 1) {

@@ -114,6 +114,17 @@ BatcherOptions Options(int max_batch, int64_t delay_us, int max_queued = 64, int
   return o;
 }
 
+// A frame whose camera 0 is a JPEG with a valid 8x4 frame header but no tables or scan: it
+// passes validation and fails decoding.
+FrameRequest UndecodableFrame(const std::string& session, int64_t timestamp_us) {
+  FrameRequest frame = TestFrame(session, timestamp_us, false);
+  frame.cameras[0].encoding = ImageEncoding::kJpeg;
+  frame.cameras[0].data = std::string("\xFF\xD8\xFF\xC0\x00\x11\x08\x00\x04\x00\x08\x03"
+                                      "\x01\x11\x00\x02\x11\x00\x03\x11\x00\xFF\xD9", 23);
+  frame.cameras[0].width = frame.cameras[0].height = 0;
+  return frame;
+}
+
 class BatcherTest : public ::testing::Test {
  protected:
   void Make(const BatcherOptions& options, int fail_on_step = 0, int fail_steps = 1) {
@@ -397,13 +408,7 @@ TEST_F(BatcherTest, DrainPastItsDeadlineFailsFramesThatHaveNotStarted) {
 
 TEST_F(BatcherTest, UndecodableImageFailsThroughItsCallbackInOrderAndLeavesTheStateAlone) {
   Make(Options(2, 0));
-  // A JPEG with a valid 8x4 frame header but no tables or scan: passes validation, fails decoding.
-  const std::string header_only("\xFF\xD8\xFF\xC0\x00\x11\x08\x00\x04\x00\x08\x03"
-                                "\x01\x11\x00\x02\x11\x00\x03\x11\x00\xFF\xD9", 23);
-  FrameRequest broken = TestFrame("s", 2, false);
-  broken.cameras[0].encoding = ImageEncoding::kJpeg;
-  broken.cameras[0].data = header_only;
-  broken.cameras[0].width = broken.cameras[0].height = 0;
+  const FrameRequest broken = UndecodableFrame("s", 2);
   ASSERT_TRUE(Submit(TestFrame("s", 1, true)).ok());
   ASSERT_TRUE(Submit(broken).ok());
   ASSERT_TRUE(Submit(TestFrame("s", 3, false)).ok());
@@ -422,12 +427,7 @@ TEST_F(BatcherTest, UndecodableImageFailsThroughItsCallbackInOrderAndLeavesTheSt
 // it are still waiting (the worker is held), and the session goes on as if it were never sent.
 TEST_F(BatcherTest, DecodedComesBeforeDoneAndARefusedImageIsRetractedAtOnce) {
   Make(Options(2, 0));
-  const std::string header_only("\xFF\xD8\xFF\xC0\x00\x11\x08\x00\x04\x00\x08\x03"
-                                "\x01\x11\x00\x02\x11\x00\x03\x11\x00\xFF\xD9", 23);
-  FrameRequest broken = TestFrame("s", 3, false);
-  broken.cameras[0].encoding = ImageEncoding::kJpeg;
-  broken.cameras[0].data = header_only;
-  broken.cameras[0].width = broken.cameras[0].height = 0;
+  const FrameRequest broken = UndecodableFrame("s", 3);
   model_->Block();
   absl::Notification broken_decoded;
   std::atomic<bool> done_before_decoded{false};

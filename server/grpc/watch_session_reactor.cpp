@@ -9,6 +9,11 @@ namespace mambabev::server {
 WatchSessionReactor::WatchSessionReactor(WatchHub* hub, SessionKey key, int buffer_size,
                                          std::optional<grpc::Status> error)
     : hub_(hub), key_(std::move(key)), buffer_(buffer_size) {
+  {
+    // Publishes the members initialised above to the thread of any reaction gRPC may run once
+    // it has this reactor (OnCancel can come as soon as the first operation starts).
+    absl::MutexLock lock(&mu_);
+  }
   if (!error.has_value()) {
     // Tells the subscriber it is registered; sent before any write can start.
     StartSendInitialMetadata();

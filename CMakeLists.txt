@@ -49,11 +49,12 @@ function(mambabev_add_unit_tests lib dir)
   endforeach()
 endfunction()
 
+add_subdirectory(base)
 add_subdirectory(model)
 add_subdirectory(bench)
 
 if(NOT MAMBABEV_MODEL_ONLY)
-  foreach(dir proto server client tools tests deploy)
+  foreach(dir scene proto server client tools tests deploy)
     if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
       add_subdirectory(${dir})
     endif()

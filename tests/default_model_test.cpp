@@ -19,7 +19,7 @@
 #include "tests/test_server.h"
 #include "tools/eval/detection_eval.h"
 #include "tools/eval/detection_input.h"
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 #include "tools/synth/synth_cli.h"
 
 namespace mambabev {

@@ -29,8 +29,8 @@
 #include "tests/server_process.h"
 #include "tests/test_server.h"
 #include "tools/eval/e2e_predictions.h"
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/scene_io.h"
+#include "scene/json_cursor.h"
+#include "scene/scene_io.h"
 #include "tools/synth/synth_cli.h"
 
 namespace mambabev {

@@ -1,7 +1,7 @@
 # train/: mambabev-train, the MambaBEV trainer (docs/training.md). Reuses the server's frame
 # validation and preprocessing (mambabev_server_core), the scene reader (mambabev_scene), the
 # exact assignment solver and the detection metrics (mambabev_eval) and the portable Rng
-# (mambabev_synth).
+# (mambabev_base).
 find_package(absl REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
@@ -24,7 +24,7 @@ add_library(mambabev_train STATIC
 )
 target_include_directories(mambabev_train PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_train
-  PUBLIC mambabev_model mambabev_server_core mambabev_scene mambabev_eval mambabev_synth
+  PUBLIC mambabev_model mambabev_server_core mambabev_scene mambabev_eval mambabev_base
          absl::status absl::statusor absl::strings absl::str_format
   PRIVATE opencv_core opencv_imgproc opencv_imgcodecs)
 target_include_directories(mambabev_train PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -6,11 +6,11 @@
 #include "absl/strings/str_cat.h"
 #include "tools/eval/detection_eval.h"
 #include "tools/eval/detection_input.h"
-#include "tools/scene/attributes.h"
-#include "tools/scene/box_util.h"
-#include "tools/scene/geometry.h"
-#include "tools/scene/scene_io.h"
-#include "tools/scene/status_macros.h"
+#include "base/attributes.h"
+#include "scene/box_util.h"
+#include "scene/geometry.h"
+#include "scene/scene_io.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 
@@ -47,17 +47,17 @@ DetectionScorer::~DetectionScorer() = default;
 
 absl::StatusOr<std::unique_ptr<DetectionScorer>> DetectionScorer::Open(
     const std::vector<std::string>& paths) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const std::vector<std::string> dirs, FindSceneDirs(paths));
+  MAMBABEV_ASSIGN_OR_RETURN(const std::vector<std::string> dirs, FindSceneDirs(paths));
   std::vector<Scene> scenes;
   auto frames = std::make_unique<Frames>();
   std::vector<size_t> frames_per_scene;
   for (const std::string& dir : dirs) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Scene scene, ReadScene(dir, {/*check_images=*/false}));
+    MAMBABEV_ASSIGN_OR_RETURN(Scene scene, ReadScene(dir, {/*check_images=*/false}));
     frames_per_scene.push_back(scene.frames.size());
     for (const Frame& f : scene.frames) frames->ego_poses.push_back(f.ego_pose);
     scenes.push_back(std::move(scene));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(frames->samples, DetectionGroundTruth(scenes));
+  MAMBABEV_ASSIGN_OR_RETURN(frames->samples, DetectionGroundTruth(scenes));
   return std::unique_ptr<DetectionScorer>(
       new DetectionScorer(std::move(frames), std::move(frames_per_scene)));
 }

@@ -4,7 +4,7 @@
 // its frame's ego pose, gets the class's default attribute from its speed (DefaultAttributeName,
 // as the server assigns it), and the ground truth is the scenes' own (DetectionGroundTruth).
 //
-// This header names no scene-format type: model/core/config.h and tools/scene/scene.h both
+// This header names no scene-format type: model/core/config.h and scene/scene.h both
 // declare mambabev::DrivingCommand, and the callers (the trainer) include the model's.
 //
 // Threading: immutable after Open; Score may run on several threads at once.

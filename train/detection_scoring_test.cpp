@@ -6,7 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {

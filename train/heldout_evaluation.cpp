@@ -7,7 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "tools/scene/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -65,7 +65,7 @@ absl::StatusOr<HeldOutResult> HeldOutEvaluator::Evaluate(MambaBEV& model, int64_
     torch::Tensor bev;  // undefined: the scene's first frame has no previous map
     for (size_t f = 0; f < inputs_->num_frames(s); ++f) {
       const std::optional<size_t> previous = f > 0 ? std::optional<size_t>(f - 1) : std::nullopt;
-      MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const FrameInput input, inputs_->LoadFrame(s, f, previous));
+      MAMBABEV_ASSIGN_OR_RETURN(const FrameInput input, inputs_->LoadFrame(s, f, previous));
       const BatchOutput out = model->forward(StackFrames({input}, {bev}, config_));
       detections[s].push_back(ToEgoDetections(out.detections[0]));
       bev = out.bev[0];
@@ -73,7 +73,7 @@ absl::StatusOr<HeldOutResult> HeldOutEvaluator::Evaluate(MambaBEV& model, int64_
   }
   HeldOutResult result;
   result.step = step;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(result.score, scorer_->Score(detections));
+  MAMBABEV_ASSIGN_OR_RETURN(result.score, scorer_->Score(detections));
   result.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;

@@ -6,7 +6,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -46,8 +46,8 @@ absl::StatusOr<server::FrameRequest> RequestOf(const TrainingFrame& frame) {
   for (const TrainingCamera& c : frame.cameras) {
     server::CameraInput camera;
     camera.name = c.name;
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(camera.data, ReadFileBytes(c.image_file));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(camera.encoding, EncodingOf(camera.data, c.image_file));
+    MAMBABEV_ASSIGN_OR_RETURN(camera.data, ReadFileBytes(c.image_file));
+    MAMBABEV_ASSIGN_OR_RETURN(camera.encoding, EncodingOf(camera.data, c.image_file));
     camera.width = c.width;
     camera.height = c.height;
     camera.intrinsics = c.intrinsics;
@@ -82,17 +82,17 @@ absl::StatusOr<std::unique_ptr<SceneDataset>> SceneDataset::Open(
                                                    " (the nuScenes cameras); was ", config.num_cameras));
   validator_options.camera_names.assign(names.begin(), names.begin() + config.num_cameras);
   validator_options.max_detections = static_cast<int>(config.max_detections);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(server::FrameValidator validator,
+  MAMBABEV_ASSIGN_OR_RETURN(server::FrameValidator validator,
                                   server::FrameValidator::Create(validator_options));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       server::Preprocessor preprocessor,
       server::Preprocessor::Create(server::PreprocessorOptions::FromModelConfig(config)));
   std::unique_ptr<SceneDataset> dataset(
       new SceneDataset(config, std::move(validator), std::move(preprocessor)));
 
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::vector<TrainingScene> scenes, ReadTrainingScenes(paths));
+  MAMBABEV_ASSIGN_OR_RETURN(std::vector<TrainingScene> scenes, ReadTrainingScenes(paths));
   for (TrainingScene& scene : scenes) {
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(dataset->AddScene(std::move(scene)));
+    MAMBABEV_RETURN_IF_ERROR(dataset->AddScene(std::move(scene)));
   }
   if (dataset->samples_.empty()) {
     return absl::FailedPreconditionError(

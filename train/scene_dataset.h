@@ -37,7 +37,7 @@
 #include "model/mambabev.h"
 #include "server/core/frame_validator.h"
 #include "server/core/preprocessor.h"
-#include "tools/synth/rng.h"
+#include "base/rng.h"
 #include "train/detection_targets.h"
 #include "train/training_scene.h"
 

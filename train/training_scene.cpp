@@ -1,8 +1,8 @@
 #include "train/training_scene.h"
 
-#include "tools/scene/scene.h"
-#include "tools/scene/scene_io.h"
-#include "tools/scene/status_macros.h"
+#include "scene/scene.h"
+#include "scene/scene_io.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -57,10 +57,10 @@ TrainingFrame FrameOf(const Frame& f, const std::string& dir) {
 }  // namespace
 
 absl::StatusOr<std::vector<TrainingScene>> ReadTrainingScenes(const std::vector<std::string>& paths) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const std::vector<std::string> dirs, FindSceneDirs(paths));
+  MAMBABEV_ASSIGN_OR_RETURN(const std::vector<std::string> dirs, FindSceneDirs(paths));
   std::vector<TrainingScene> scenes;
   for (const std::string& dir : dirs) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const Scene scene, ReadScene(dir));
+    MAMBABEV_ASSIGN_OR_RETURN(const Scene scene, ReadScene(dir));
     TrainingScene s;
     s.dir = dir;
     for (const Frame& f : scene.frames) s.frames.push_back(FrameOf(f, dir));

@@ -1,7 +1,7 @@
 // The parts of scene directories (docs/scene_format.md) that training reads, as plain values
-// that do not depend on the scene format's headers: model/core/config.h and tools/scene/scene.h
+// that do not depend on the scene format's headers: model/core/config.h and scene/scene.h
 // both declare mambabev::DrivingCommand, so no translation unit can include both, and the
-// trainer needs the model's. ReadTrainingScenes is the only place that sees tools/scene.
+// trainer needs the model's. ReadTrainingScenes is the only place that sees scene.
 //
 // Frames and units as the scene format: ego frame x forward, y left, z up; metres, radians,
 // seconds (timestamps in microseconds); poses child -> parent.
@@ -21,7 +21,7 @@
 namespace mambabev {
 
 // Future trajectories of the scene format: kSceneFutureSteps positions kSceneFutureStepS apart
-// (training_scene.cpp checks these against tools/scene/scene.h).
+// (training_scene.cpp checks these against scene/scene.h).
 inline constexpr int kSceneFutureSteps = 6;
 inline constexpr double kSceneFutureStepS = 0.5;
 

@@ -14,7 +14,7 @@
 #include "client/scene/scene_frames.h"
 #include "client/scene_stream.h"
 #include "client/synthetic_frame.h"
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 namespace mambabev::client {
 namespace {

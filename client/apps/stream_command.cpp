@@ -21,7 +21,7 @@
 #include "client/scene/scene_frames.h"
 #include "client/scene/submission.h"
 #include "client/scene_stream.h"
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 namespace mambabev::client {
 namespace {

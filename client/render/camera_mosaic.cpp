@@ -6,7 +6,7 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev::client {
 namespace {

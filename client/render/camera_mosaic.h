@@ -18,7 +18,7 @@
 #include <opencv2/core.hpp>
 
 #include "mambabev/v1/mambabev.pb.h"
-#include "tools/scene/scene.h"
+#include "scene/scene.h"
 
 namespace mambabev::client {
 

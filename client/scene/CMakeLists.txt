@@ -1,4 +1,4 @@
-# client/scene: scene directories (tools/scene) as wire frames and results as nuScenes submission
+# client/scene: scene directories (scene) as wire frames and results as nuScenes submission
 # files, for mambabev-client stream and mambabev-loadgen. Adds the scene library and
 # nlohmann-json to the client library; no OpenCV (pictures are client/render).
 find_package(nlohmann_json 3.9 REQUIRED)

@@ -1,4 +1,4 @@
-// Scene directories (tools/scene, docs/scene_format.md) as wire frames (proto v1.Frame).
+// Scene directories (scene, docs/scene_format.md) as wire frames (proto v1.Frame).
 //
 // Field mapping: timestamp_us, ego_pose (ego -> global), per camera name / width / height /
 // intrinsics (row-major K) / cam_to_ego and the image file's bytes as they are on disk (encoding
@@ -14,7 +14,7 @@
 
 #include "absl/status/statusor.h"
 #include "mambabev/v1/mambabev.pb.h"
-#include "tools/scene/scene.h"
+#include "scene/scene.h"
 
 namespace mambabev::client {
 

@@ -3,8 +3,8 @@
 #include <cmath>
 #include <fstream>
 
-#include "tools/scene/attributes.h"
-#include "tools/scene/box_util.h"
+#include "base/attributes.h"
+#include "scene/box_util.h"
 
 namespace mambabev::client {
 

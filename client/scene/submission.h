@@ -7,7 +7,7 @@
 // Boxes are in the GLOBAL frame, derived from each detection's ego box and the frame's ego pose
 // (ego -> global, R and t) as the devkit's tooling does for predictions: translation R c + t,
 // rotation q_ego * q_yaw (quaternion [w, x, y, z]), velocity the xy of R [vx, vy, 0]; size
-// [w, l, h]. attribute_name is DefaultAttributeName (tools/scene/attributes.h) of the class and
+// [w, l, h]. attribute_name is DefaultAttributeName (base/attributes.h) of the class and
 // the global speed.
 //
 // Threading: SubmissionBuilder is thread-compatible.
@@ -20,7 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mambabev/v1/mambabev.pb.h"
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev::client {
 

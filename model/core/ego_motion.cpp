@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "base/rotation.h"
+
 namespace mambabev {
 
 Mat4 Identity4() {
@@ -11,18 +13,12 @@ Mat4 Identity4() {
 }
 
 Mat4 PoseMatrix(const Pose& pose) {
-  const auto [w, x, y, z] = pose.rotation;
+  const Rotation3 r = RotationMatrix(pose.rotation);
   Mat4 m = Identity4();
-  m[0][0] = 1 - 2 * (y * y + z * z);
-  m[0][1] = 2 * (x * y - w * z);
-  m[0][2] = 2 * (x * z + w * y);
-  m[1][0] = 2 * (x * y + w * z);
-  m[1][1] = 1 - 2 * (x * x + z * z);
-  m[1][2] = 2 * (y * z - w * x);
-  m[2][0] = 2 * (x * z - w * y);
-  m[2][1] = 2 * (y * z + w * x);
-  m[2][2] = 1 - 2 * (x * x + y * y);
-  for (int i = 0; i < 3; ++i) m[i][3] = pose.translation[i];
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) m[i][j] = r[i][j];
+    m[i][3] = pose.translation[i];
+  }
   return m;
 }
 

@@ -12,7 +12,7 @@ add_library(mambabev_server_core STATIC ${server_core_sources})
 target_include_directories(mambabev_server_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_server_core
   PUBLIC mambabev_model absl::status absl::statusor absl::strings absl::synchronization absl::time
-  PRIVATE mambabev_scene JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE mambabev_base JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs)
 target_include_directories(mambabev_server_core PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_server_core PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev_server_core PRIVATE <torch/torch.h>)

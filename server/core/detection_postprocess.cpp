@@ -7,7 +7,7 @@
 
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
-#include "tools/scene/attributes.h"
+#include "base/attributes.h"
 
 namespace mambabev::server {
 

@@ -18,7 +18,7 @@ namespace mambabev::server {
 // `detections` (ego frame, descending score, CPU or any device) filtered to score >=
 // options.score_threshold and the first options.max_detections (0: all). Each gets its class name
 // (ClassNames()), the default attribute for its class and ego-frame speed hypot(vx, vy)
-// (DefaultAttributeName, tools/scene/attributes.h), and, when options.want_global, its global box
+// (DefaultAttributeName, base/attributes.h), and, when options.want_global, its global box
 // (BoxToGlobal with `ego_pose`).
 //
 // With options.want_forecasts (and detections.forecasts defined), each detection also gets its

@@ -7,7 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "server/core/image_header.h"
-#include "server/core/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev::server {
 
@@ -35,8 +35,8 @@ absl::Status CheckFinite(const std::array<double, N>& values, const std::string&
 }
 
 absl::Status CheckPose(const Pose& pose, double tolerance, const std::string& field) {
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckFinite(pose.translation, field + ".translation"));
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckFinite(pose.rotation, field + ".rotation"));
+  MAMBABEV_RETURN_IF_ERROR(CheckFinite(pose.translation, field + ".translation"));
+  MAMBABEV_RETURN_IF_ERROR(CheckFinite(pose.rotation, field + ".rotation"));
   const auto& q = pose.rotation;
   const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
   if (std::abs(norm - 1.0) > tolerance) {
@@ -48,13 +48,13 @@ absl::Status CheckPose(const Pose& pose, double tolerance, const std::string& fi
 }
 
 absl::Status CheckCan(const CanSignals& can) {
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckFinite(can.velocity_mps, "can.velocity_mps"));
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckFinite(can.acceleration_mps2, "can.acceleration_mps2"));
+  MAMBABEV_RETURN_IF_ERROR(CheckFinite(can.velocity_mps, "can.velocity_mps"));
+  MAMBABEV_RETURN_IF_ERROR(CheckFinite(can.acceleration_mps2, "can.acceleration_mps2"));
   return CheckFinite(can.rotation_rate_radps, "can.rotation_rate_radps");
 }
 
 absl::Status CheckIntrinsics(const std::array<double, 9>& k, const std::string& field) {
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckFinite(k, field));
+  MAMBABEV_RETURN_IF_ERROR(CheckFinite(k, field));
   if (!(k[0] > 0.0)) return Invalid(field, absl::StrCat("fx must be positive; was ", k[0]));
   if (!(k[4] > 0.0)) return Invalid(field, absl::StrCat("fy must be positive; was ", k[4]));
   if (k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0) {
@@ -137,18 +137,18 @@ absl::StatusOr<FrameValidator> FrameValidator::Create(const FrameValidatorOption
 }
 
 absl::Status FrameValidator::Validate(const FrameRequest& frame) const {
-  MAMBABEV_SERVER_RETURN_IF_ERROR(ValidateSessionId(frame.session_id));
+  MAMBABEV_RETURN_IF_ERROR(ValidateSessionId(frame.session_id));
   if (frame.timestamp_us < 0) {
     return Invalid("timestamp_us", absl::StrCat("must be non-negative; was ", frame.timestamp_us));
   }
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckPose(frame.ego_pose, options_.quaternion_tolerance, "ego_pose"));
-  if (frame.can.has_value()) MAMBABEV_SERVER_RETURN_IF_ERROR(CheckCan(*frame.can));
+  MAMBABEV_RETURN_IF_ERROR(CheckPose(frame.ego_pose, options_.quaternion_tolerance, "ego_pose"));
+  if (frame.can.has_value()) MAMBABEV_RETURN_IF_ERROR(CheckCan(*frame.can));
   if (frame.cameras.size() != options_.camera_names.size()) {
     return Invalid("cameras", absl::StrCat("must hold ", options_.camera_names.size(),
                                            " cameras (the model's); was ", frame.cameras.size()));
   }
   for (size_t i = 0; i < frame.cameras.size(); ++i) {
-    MAMBABEV_SERVER_RETURN_IF_ERROR(ValidateCamera(frame.cameras[i], i));
+    MAMBABEV_RETURN_IF_ERROR(ValidateCamera(frame.cameras[i], i));
   }
   const int command = static_cast<int>(frame.command);
   if (command < 0 || command > 2) {
@@ -166,8 +166,8 @@ absl::Status FrameValidator::ValidateCamera(const CameraInput& camera, size_t in
                                                     "was \"%s\"",
                                                     expected, index, absl::CEscape(camera.name)));
   }
-  MAMBABEV_SERVER_RETURN_IF_ERROR(CheckIntrinsics(camera.intrinsics, field + ".intrinsics"));
-  MAMBABEV_SERVER_RETURN_IF_ERROR(
+  MAMBABEV_RETURN_IF_ERROR(CheckIntrinsics(camera.intrinsics, field + ".intrinsics"));
+  MAMBABEV_RETURN_IF_ERROR(
       CheckPose(camera.cam_to_ego, options_.quaternion_tolerance, field + ".cam_to_ego"));
   return ValidateImage(camera, field);
 }

@@ -11,7 +11,7 @@
 #include "model/core/ego_motion.h"
 #include "server/core/image_header.h"
 #include "server/core/jpeg_decoder.h"
-#include "server/core/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev::server {
 
@@ -172,7 +172,7 @@ absl::StatusOr<PreprocessedFrame> Preprocessor::Run(const FrameRequest& frame) c
   out.ego2img = torch::zeros({n, 4, 4});
   const int64_t image_stride = 3 * options_.image_height * options_.image_width;
   for (int64_t i = 0; i < n; ++i) {
-    MAMBABEV_SERVER_RETURN_IF_ERROR(RunCamera(frame.cameras[static_cast<size_t>(i)],
+    MAMBABEV_RETURN_IF_ERROR(RunCamera(frame.cameras[static_cast<size_t>(i)],
                                               static_cast<size_t>(i),
                                               out.images.data_ptr<float>() + i * image_stride,
                                               out.ego2img.data_ptr<float>() + i * 16));
@@ -183,7 +183,7 @@ absl::StatusOr<PreprocessedFrame> Preprocessor::Run(const FrameRequest& frame) c
 absl::Status Preprocessor::RunCamera(const CameraInput& camera, size_t index, float* image_planes,
                                      float* ego2img) const {
   const std::string field = absl::StrCat("cameras[", index, "].data");
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(DecodedImage decoded, Decode(camera, field, options_));
+  MAMBABEV_ASSIGN_OR_RETURN(DecodedImage decoded, Decode(camera, field, options_));
   const cv::Size content(options_.content_width, options_.content_height);
   cv::Mat resized = decoded.pixels;
   if (resized.size() != content) cv::resize(decoded.pixels, resized, content, 0, 0, cv::INTER_LINEAR);

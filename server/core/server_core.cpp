@@ -3,16 +3,16 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "server/core/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev::server {
 
 absl::StatusOr<std::unique_ptr<ServerCore>> ServerCore::Create(const ServerCoreOptions& options,
                                                                ServerObserver* observer, Clock* clock) {
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(LoadedModel loaded, LoadModel(options.model));
+  MAMBABEV_ASSIGN_OR_RETURN(LoadedModel loaded, LoadModel(options.model));
   const ModelConfig config = loaded.config;
   const std::string identity = loaded.weights_identity;
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(std::unique_ptr<MambaBevInferenceModel> model,
+  MAMBABEV_ASSIGN_OR_RETURN(std::unique_ptr<MambaBevInferenceModel> model,
                                    MambaBevInferenceModel::Create(std::move(loaded), options.runtime));
   return CreateWithModel(options, config, identity, std::move(model), observer, clock);
 }
@@ -27,17 +27,17 @@ absl::StatusOr<std::unique_ptr<ServerCore>> ServerCore::CreateWithModel(
   }
   FrameValidatorOptions frames = options.frames;
   frames.max_detections = static_cast<int>(config.max_detections);
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(FrameValidator validator, FrameValidator::Create(frames));
+  MAMBABEV_ASSIGN_OR_RETURN(FrameValidator validator, FrameValidator::Create(frames));
   PreprocessorOptions pre = PreprocessorOptions::FromModelConfig(config);
   pre.reduced_decode = options.reduced_decode;
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(Preprocessor preprocessor, Preprocessor::Create(pre));
+  MAMBABEV_ASSIGN_OR_RETURN(Preprocessor preprocessor, Preprocessor::Create(pre));
   SessionStoreOptions sessions = options.sessions;
   sessions.bev_elements = config.bev_h * config.bev_w * config.embed_dims;
 
   std::unique_ptr<ServerCore> core(new ServerCore());
   core->info_ = MakeModelInfo(config, frames.camera_names, weights_identity);
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(core->sessions_, SessionStore::Create(sessions, clock, observer));
-  MAMBABEV_SERVER_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(core->sessions_, SessionStore::Create(sessions, clock, observer));
+  MAMBABEV_ASSIGN_OR_RETURN(
       core->batcher_, Batcher::Create(options.batcher, std::move(validator), std::move(preprocessor),
                                       std::move(model), core->sessions_.get(), observer, clock));
   return core;

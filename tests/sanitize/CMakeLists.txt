@@ -43,15 +43,21 @@ else()
   message(FATAL_ERROR "MAMBABEV_SANITIZER must be address or thread; was ${MAMBABEV_SANITIZER}")
 endif()
 
+# The model and the plain-C++ libraries below it, as the main build made them.
+add_library(base_prebuilt STATIC IMPORTED)
+set_target_properties(base_prebuilt PROPERTIES
+  IMPORTED_LOCATION ${MAMBABEV_MAIN_BUILD}/base/libmambabev_base.a)
+add_library(rig_prebuilt STATIC IMPORTED)
+set_target_properties(rig_prebuilt PROPERTIES
+  IMPORTED_LOCATION ${MAMBABEV_MAIN_BUILD}/model/libmambabev_rig.a)
+target_link_libraries(rig_prebuilt INTERFACE base_prebuilt)
 add_library(model_prebuilt STATIC IMPORTED)
 set_target_properties(model_prebuilt PROPERTIES
   IMPORTED_LOCATION ${MAMBABEV_MAIN_BUILD}/model/libmambabev_model.a)
-target_link_libraries(model_prebuilt INTERFACE ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX)
+target_link_libraries(model_prebuilt INTERFACE rig_prebuilt ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX)
 
 file(GLOB core_sources ${root}/server/core/*.cpp)
 list(FILTER core_sources EXCLUDE REGEX "(_test|_bench)\\.cpp$")
-# The one tools/scene source server/core links (its attribute rule: tools/scene/attributes.h).
-list(APPEND core_sources ${root}/tools/scene/attributes.cpp)
 add_library(core_sanitized STATIC ${core_sources})
 # As server/core/CMakeLists.txt defines it for the one file that reads it.
 set_source_files_properties(${root}/server/core/model_loader.cpp PROPERTIES

@@ -15,8 +15,8 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "tools/scene/geometry.h"
-#include "tools/scene/scene.h"
+#include "scene/geometry.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

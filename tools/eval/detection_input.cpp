@@ -6,41 +6,41 @@
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
 
 absl::StatusOr<DetectionBox> ParsePredictedBox(const JsonCursor& c, const std::string& token) {
   DetectionBox b;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.ExpectObject());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor tok, c.Field("sample_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string box_token, tok.String());
+  MAMBABEV_RETURN_IF_ERROR(c.ExpectObject());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor tok, c.Field("sample_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::string box_token, tok.String());
   if (box_token != token) {
     return tok.Error(absl::StrCat("\"", box_token, "\" differs from its results key"));
   }
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("translation", 3, b.translation.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor size, c.Field("size"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(size.Numbers(3, b.size_wlh.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("translation", 3, b.translation.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor size, c.Field("size"));
+  MAMBABEV_RETURN_IF_ERROR(size.Numbers(3, b.size_wlh.data()));
   for (double s : b.size_wlh) {
     if (!(s > 0.0)) return size.Error(absl::StrCat("sizes must be > 0, got ", s));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor rot, c.Field("rotation"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(rot.Numbers(4, b.rotation.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor rot, c.Field("rotation"));
+  MAMBABEV_RETURN_IF_ERROR(rot.Numbers(4, b.rotation.data()));
   const double norm = Norm(b.rotation);
   if (std::fabs(norm - 1.0) > kUnitQuaternionTolerance) {
     return rot.Error(absl::StrCat("not a unit quaternion (norm ", norm, ")"));
   }
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("velocity", 2, b.velocity.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor name, c.Field("detection_name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string class_name, name.String());
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("velocity", 2, b.velocity.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor name, c.Field("detection_name"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::string class_name, name.String());
   b.class_index = DetectionClassIndex(class_name);
   if (b.class_index < 0) {
     return name.Error(absl::StrCat("unknown detection_name \"", class_name, "\""));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.score, c.NumberField("detection_score"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor attr, c.Field("attribute_name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.attribute_name, attr.String());
+  MAMBABEV_ASSIGN_OR_RETURN(b.score, c.NumberField("detection_score"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor attr, c.Field("attribute_name"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.attribute_name, attr.String());
   if (!IsKnownAttribute(b.attribute_name)) {
     return attr.Error(absl::StrCat("unknown attribute_name \"", b.attribute_name, "\""));
   }
@@ -83,10 +83,10 @@ class SubmissionParser {
       return absl::InvalidArgumentError(absl::StrCat(file_, ": not valid JSON: ", e.what()));
     }
     const JsonCursor root(doc, file_);
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor meta, root.Field("meta"));
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(meta.ExpectObject());
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor results, root.Field("results"));
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(results.ExpectObject());
+    MAMBABEV_ASSIGN_OR_RETURN(JsonCursor meta, root.Field("meta"));
+    MAMBABEV_RETURN_IF_ERROR(meta.ExpectObject());
+    MAMBABEV_ASSIGN_OR_RETURN(JsonCursor results, root.Field("results"));
+    MAMBABEV_RETURN_IF_ERROR(results.ExpectObject());
     sub_.meta = meta.value();
     return std::move(sub_);
   }

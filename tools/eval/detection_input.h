@@ -16,8 +16,8 @@
 
 #include "absl/status/statusor.h"
 #include "tools/eval/detection_eval.h"
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/scene.h"
+#include "scene/json_cursor.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

@@ -7,7 +7,7 @@
 
 #include "absl/status/status.h"
 #include "tools/eval/detection_eval.h"
-#include "tools/scene/json_cursor.h"
+#include "scene/json_cursor.h"
 
 namespace mambabev {
 

@@ -3,7 +3,7 @@
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -23,52 +23,52 @@ absl::StatusOr<Trajectory> ParseTrajectory(const JsonCursor& c) {
 
 absl::StatusOr<PredictedAgent> ParseAgent(const JsonCursor& c) {
   PredictedAgent a;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor name, c.Field("class_name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string class_name, name.String());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor name, c.Field("class_name"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::string class_name, name.String());
   a.class_index = DetectionClassIndex(class_name);
   if (a.class_index < 0) return name.Error(absl::StrCat("unknown class \"", class_name, "\""));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.score, c.NumberField("score"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("center_ego", 3, a.center_ego.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor size, c.Field("size_wlh"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(size.Numbers(3, a.size_wlh.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(a.score, c.NumberField("score"));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("center_ego", 3, a.center_ego.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor size, c.Field("size_wlh"));
+  MAMBABEV_RETURN_IF_ERROR(size.Numbers(3, a.size_wlh.data()));
   for (double s : a.size_wlh) {
     if (!(s > 0.0)) return size.Error(absl::StrCat("sizes must be > 0, got ", s));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.yaw_ego, c.NumberField("yaw_ego"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor modes, c.Field("modes"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t n, modes.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(a.yaw_ego, c.NumberField("yaw_ego"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor modes, c.Field("modes"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t n, modes.ArraySize());
   if (n == 0) return modes.Error("expected at least one mode");
   for (size_t m = 0; m < n; ++m) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Trajectory t, ParseTrajectory(modes.Element(m)));
+    MAMBABEV_ASSIGN_OR_RETURN(Trajectory t, ParseTrajectory(modes.Element(m)));
     a.modes.push_back(t);
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor scores, c.Field("mode_scores"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor scores, c.Field("mode_scores"));
   a.mode_scores.resize(n);
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(scores.Numbers(n, a.mode_scores.data()));
+  MAMBABEV_RETURN_IF_ERROR(scores.Numbers(n, a.mode_scores.data()));
   return a;
 }
 
 absl::StatusOr<E2eSamplePrediction> ParseSample(const JsonCursor& c,
                                                 const E2eRequirements& required) {
   E2eSamplePrediction p;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.ExpectObject());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> agents, c.OptionalField("agents"));
+  MAMBABEV_RETURN_IF_ERROR(c.ExpectObject());
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> agents, c.OptionalField("agents"));
   if (required.agents && !agents.has_value()) {
     return c.Error("missing field agents (needed by the motion evaluation)");
   }
   if (agents.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t n, agents->ArraySize());
+    MAMBABEV_ASSIGN_OR_RETURN(size_t n, agents->ArraySize());
     for (size_t i = 0; i < n; ++i) {
-      MAMBABEV_TOOLS_ASSIGN_OR_RETURN(PredictedAgent a, ParseAgent(agents->Element(i)));
+      MAMBABEV_ASSIGN_OR_RETURN(PredictedAgent a, ParseAgent(agents->Element(i)));
       p.agents.push_back(std::move(a));
     }
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> plan, c.OptionalField("ego_plan"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> plan, c.OptionalField("ego_plan"));
   if (required.ego_plan && !plan.has_value()) {
     return c.Error("missing field ego_plan (needed by the planning evaluation)");
   }
   if (plan.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(p.ego_plan, ParseTrajectory(*plan));
+    MAMBABEV_ASSIGN_OR_RETURN(p.ego_plan, ParseTrajectory(*plan));
   }
   return p;
 }
@@ -78,20 +78,20 @@ absl::StatusOr<E2eSamplePrediction> ParseSample(const JsonCursor& c,
 absl::StatusOr<E2ePredictions> ParseE2ePredictions(const Json& doc, const std::string& file,
                                                    const E2eRequirements& required) {
   const JsonCursor root(doc, file);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string name, format.String());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::string name, format.String());
   if (name != kFormatName) {
     return format.Error(absl::StrCat("expected \"", kFormatName, "\", got \"", name, "\""));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t v, version.Integer());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t v, version.Integer());
   if (v != kFormatVersion) return version.Error(absl::StrCat("unsupported version ", v));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor results, root.Field("results"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(results.ExpectObject());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor results, root.Field("results"));
+  MAMBABEV_RETURN_IF_ERROR(results.ExpectObject());
   E2ePredictions out;
   for (auto it = results.value().begin(); it != results.value().end(); ++it) {
     const JsonCursor sample(it.value(), file, absl::StrCat("results[\"", it.key(), "\"]"));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(E2eSamplePrediction p, ParseSample(sample, required));
+    MAMBABEV_ASSIGN_OR_RETURN(E2eSamplePrediction p, ParseSample(sample, required));
     out.results.emplace_back(it.key(), std::move(p));
   }
   return out;

@@ -16,8 +16,8 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/scene.h"
+#include "scene/json_cursor.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

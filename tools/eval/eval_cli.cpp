@@ -14,9 +14,9 @@
 #include "tools/eval/motion_eval.h"
 #include "tools/eval/planning_eval.h"
 #include "tools/eval/velocity_floor.h"
-#include "tools/scene/scene_io.h"
-#include "tools/scene/status_macros.h"
-#include "tools/scene/subcommand_flags.h"
+#include "scene/scene_io.h"
+#include "base/status_macros.h"
+#include "scene/subcommand_flags.h"
 
 namespace mambabev {
 namespace {
@@ -44,11 +44,11 @@ using Flags = SubcommandFlags;
 
 absl::StatusOr<std::vector<Scene>> LoadScenes(const std::string& scenes_flag) {
   std::vector<std::string> paths = absl::StrSplit(scenes_flag, ',', absl::SkipEmpty());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::vector<std::string> dirs, FindSceneDirs(paths));
+  MAMBABEV_ASSIGN_OR_RETURN(std::vector<std::string> dirs, FindSceneDirs(paths));
   std::vector<Scene> scenes;
   std::map<std::string, std::string> token_dir;
   for (const std::string& dir : dirs) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Scene scene, ReadScene(dir, {/*check_images=*/false}));
+    MAMBABEV_ASSIGN_OR_RETURN(Scene scene, ReadScene(dir, {/*check_images=*/false}));
     for (const Frame& f : scene.frames) {
       auto [it, inserted] = token_dir.emplace(f.sample_token, dir);
       if (!inserted) {
@@ -132,12 +132,12 @@ CliError RunDetection(const Flags& flags, std::ostream& out, std::ostream& err) 
 // Shared loading for motion and planning: scenes with ground truth and one prediction per frame.
 absl::Status LoadE2e(const Flags& flags, const E2eRequirements& required,
                      std::vector<Scene>* scenes, std::vector<E2eSamplePrediction>* preds) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(*scenes, LoadScenes(flags.at("scenes")));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(RequireGroundTruth(*scenes));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(flags.at("pred")));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(E2ePredictions parsed,
+  MAMBABEV_ASSIGN_OR_RETURN(*scenes, LoadScenes(flags.at("scenes")));
+  MAMBABEV_RETURN_IF_ERROR(RequireGroundTruth(*scenes));
+  MAMBABEV_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(flags.at("pred")));
+  MAMBABEV_ASSIGN_OR_RETURN(E2ePredictions parsed,
                                   ParseE2ePredictions(doc, flags.at("pred"), required));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       *preds, PredictionsForFrames(*scenes, std::move(parsed), flags.at("pred")));
   return absl::OkStatus();
 }

@@ -10,7 +10,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {

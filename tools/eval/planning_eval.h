@@ -23,8 +23,8 @@
 #include <vector>
 
 #include "tools/eval/e2e_predictions.h"
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/scene.h"
+#include "scene/json_cursor.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

@@ -3,8 +3,8 @@
 #include <cmath>
 #include <limits>
 
-#include "tools/scene/attributes.h"
-#include "tools/scene/geometry.h"
+#include "base/attributes.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <limits>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 namespace {

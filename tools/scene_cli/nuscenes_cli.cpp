@@ -6,9 +6,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
-#include "tools/scene/nuscenes_convert.h"
-#include "tools/scene/status_macros.h"
-#include "tools/scene/subcommand_flags.h"
+#include "scene/nuscenes_convert.h"
+#include "base/status_macros.h"
+#include "scene/subcommand_flags.h"
 #include "tools/scene_cli/exit_codes.h"
 
 namespace mambabev {
@@ -30,7 +30,7 @@ struct NuScenesRequest {
 };
 
 absl::StatusOr<NuScenesRequest> ParseRequest(const std::vector<std::string>& args) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       SubcommandFlags flags,
       ParseSubcommandFlags(args, {"dataroot", "version", "out", "scenes"},
                            {"dataroot", "version", "out"}));

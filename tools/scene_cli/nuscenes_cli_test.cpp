@@ -1,4 +1,4 @@
-// mambabev-scene nuscenes through the binary: the fixture release (tools/scene/nuscenes_fixture.h)
+// mambabev-scene nuscenes through the binary: the fixture release (scene/nuscenes_fixture.h)
 // converted, read back by the scene reader, and evaluated by mambabev-eval with its own ground
 // truth as predictions; input and output errors and their exit codes.
 #include <gtest/gtest.h>
@@ -10,8 +10,8 @@
 #include <fstream>
 #include <sstream>
 
-#include "tools/scene/nuscenes_fixture.h"
-#include "tools/scene/scene_io.h"
+#include "scene/nuscenes_fixture.h"
+#include "scene/scene_io.h"
 #include "tools/scene_cli/exit_codes.h"
 
 namespace mambabev {

@@ -6,7 +6,7 @@
 #include <filesystem>
 #include <sstream>
 
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 #include "tools/scene_cli/exit_codes.h"
 
 namespace mambabev {

@@ -1,17 +1,8 @@
 # tools/synth: deterministic synthetic multi-camera driving scenes (docs/synthetic_scenes.md),
 # the `synth` subcommand of mambabev-scene. Depends on the scene library, Abseil and OpenCV
-# (JPEG writing); not on LibTorch.
+# (JPEG writing) and the model's plain-C++ rig target (mambabev_rig); not on LibTorch.
 find_package(absl REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
-
-# The camera rig (model/core/camera_rig.h) and its pose maths are plain C++ inside the LibTorch
-# model library; compiling the two sources here keeps the scene tools free of LibTorch.
-add_library(mambabev_synth_rig STATIC
-  ${PROJECT_SOURCE_DIR}/model/core/camera_rig.cpp
-  ${PROJECT_SOURCE_DIR}/model/core/ego_motion.cpp
-)
-target_include_directories(mambabev_synth_rig PUBLIC ${PROJECT_SOURCE_DIR})
-target_compile_options(mambabev_synth_rig PRIVATE ${MAMBABEV_WARNINGS})
 
 add_library(mambabev_synth STATIC
   lidar_counts.cpp
@@ -19,14 +10,13 @@ add_library(mambabev_synth STATIC
   rasterizer.cpp
   renderer.cpp
   rig.cpp
-  rng.cpp
   road_path.cpp
   synth_cli.cpp
   synth_scene.cpp
   synth_world.cpp
 )
 target_link_libraries(mambabev_synth PUBLIC mambabev_scene absl::status absl::statusor
-                      absl::strings PRIVATE mambabev_synth_rig opencv_core opencv_imgcodecs)
+                      absl::strings PRIVATE mambabev_rig opencv_core opencv_imgcodecs)
 target_include_directories(mambabev_synth PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_synth PRIVATE ${MAMBABEV_WARNINGS})
 

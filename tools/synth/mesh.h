@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 

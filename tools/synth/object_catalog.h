@@ -10,7 +10,7 @@
 
 #include <string>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 #include "tools/synth/mesh.h"
 
 namespace mambabev {

@@ -4,7 +4,8 @@
 
 #include <cmath>
 
-#include "tools/scene/geometry.h"
+#include "base/rotation.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 
@@ -33,18 +34,10 @@ struct Rigid {
 
   // The pose's transform (child -> parent); the quaternion is normalised first.
   static Rigid FromPose(const Pose& pose) {
-    const Quat q = Normalized(pose.rotation);
-    const double w = q[0], x = q[1], y = q[2], z = q[3];
+    const Rotation3 r = RotationMatrix(pose.rotation);
     Rigid m;
-    m.r[0][0] = 1 - 2 * (y * y + z * z);
-    m.r[0][1] = 2 * (x * y - w * z);
-    m.r[0][2] = 2 * (x * z + w * y);
-    m.r[1][0] = 2 * (x * y + w * z);
-    m.r[1][1] = 1 - 2 * (x * x + z * z);
-    m.r[1][2] = 2 * (y * z - w * x);
-    m.r[2][0] = 2 * (x * z - w * y);
-    m.r[2][1] = 2 * (y * z + w * x);
-    m.r[2][2] = 1 - 2 * (x * x + y * y);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) m.r[i][j] = r[i][j];
     m.t = pose.translation;
     return m;
   }

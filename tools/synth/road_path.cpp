@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "tools/synth/rng.h"
+#include "base/rng.h"
 
 namespace mambabev {
 

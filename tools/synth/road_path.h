@@ -7,7 +7,7 @@
 
 #include <vector>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 

@@ -8,8 +8,8 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "tools/scene/status_macros.h"
-#include "tools/scene/subcommand_flags.h"
+#include "base/status_macros.h"
+#include "scene/subcommand_flags.h"
 #include "tools/scene_cli/exit_codes.h"
 #include "tools/synth/synth_scene.h"
 
@@ -34,7 +34,7 @@ struct SynthRequest {
 
 absl::StatusOr<std::map<std::string, std::string>> ParseFlags(
     const std::vector<std::string>& args) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       SubcommandFlags flags,
       ParseSubcommandFlags(
           args, {"out", "frames", "seed", "scenes", "hz", "width", "height", "objects"},
@@ -64,17 +64,17 @@ absl::Status ParseNumber(const std::map<std::string, std::string>& flags, const 
 }
 
 absl::StatusOr<SynthRequest> ParseRequest(const std::vector<std::string>& args) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(auto flags, ParseFlags(args));
+  MAMBABEV_ASSIGN_OR_RETURN(auto flags, ParseFlags(args));
   SynthRequest r;
   r.out_dir = flags["out"];
   SynthOptions& o = r.options;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "frames", "an integer", &o.frames));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "seed", "an unsigned 64-bit integer", &o.seed));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "scenes", "an integer", &r.scenes));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "hz", "a number", &o.hz));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "width", "an integer", &o.width));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "height", "an integer", &o.height));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseNumber(flags, "objects", "an integer", &o.objects));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "frames", "an integer", &o.frames));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "seed", "an unsigned 64-bit integer", &o.seed));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "scenes", "an integer", &r.scenes));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "hz", "a number", &o.hz));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "width", "an integer", &o.width));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "height", "an integer", &o.height));
+  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "objects", "an integer", &o.objects));
   if (flags.count("scenes") && (r.scenes < 1 || r.scenes > kMaxScenes)) {
     return absl::InvalidArgumentError(
         absl::StrCat("--scenes: ", r.scenes, " is out of range (expected 1..", kMaxScenes, ")"));

@@ -8,15 +8,15 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "tools/scene/attributes.h"
-#include "tools/scene/box_util.h"
-#include "tools/scene/scene_io.h"
-#include "tools/scene/status_macros.h"
+#include "base/attributes.h"
+#include "scene/box_util.h"
+#include "scene/scene_io.h"
+#include "base/status_macros.h"
 #include "tools/synth/lidar_counts.h"
 #include "tools/synth/renderer.h"
 #include "tools/synth/rig.h"
 #include "tools/synth/rigid.h"
-#include "tools/synth/rng.h"
+#include "base/rng.h"
 
 namespace mambabev {
 
@@ -191,7 +191,7 @@ void RenderFrame(const SynthWorld& world, const SynthOptions& options, int frame
 
 absl::Status WriteSyntheticScene(const SynthWorld& world, const SynthOptions& options,
                                  const std::string& dir) {
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ValidateSynthOptions(options));
+  MAMBABEV_RETURN_IF_ERROR(ValidateSynthOptions(options));
   Scene scene;
   scene.name = SyntheticSceneName(options);
   scene.description = absl::StrFormat(
@@ -214,7 +214,7 @@ absl::Status WriteSyntheticScene(const SynthWorld& world, const SynthOptions& op
         return absl::PermissionDeniedError(
             absl::StrCat(path.parent_path().string(), ": cannot create directory: ", ec.message()));
       }
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(WriteJpeg(rf.images[j], path.string()));
+      MAMBABEV_RETURN_IF_ERROR(WriteJpeg(rf.images[j], path.string()));
     }
     scene.frames.push_back(std::move(rf.frame));
   }

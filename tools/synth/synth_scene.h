@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
-#include "tools/scene/scene.h"
+#include "scene/scene.h"
 #include "tools/synth/rasterizer.h"
 #include "tools/synth/synth_world.h"
 

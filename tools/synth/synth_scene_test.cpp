@@ -8,9 +8,9 @@
 #include <map>
 #include <sstream>
 
-#include "tools/scene/attributes.h"
-#include "tools/scene/box_util.h"
-#include "tools/scene/scene_io.h"
+#include "base/attributes.h"
+#include "scene/box_util.h"
+#include "scene/scene_io.h"
 #include "tools/synth/rigid.h"
 
 namespace mambabev {

@@ -5,9 +5,9 @@
 #include <cmath>
 #include <limits>
 
-#include "tools/scene/scene.h"
+#include "scene/scene.h"
 #include "tools/synth/object_catalog.h"
-#include "tools/synth/rng.h"
+#include "base/rng.h"
 #include "tools/synth/road_layout.h"
 
 namespace mambabev {

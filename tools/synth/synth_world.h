@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 #include "tools/synth/mesh.h"
 #include "tools/synth/road_path.h"
 

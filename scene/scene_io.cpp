@@ -1,4 +1,4 @@
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/status_macros.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -34,8 +34,8 @@ const std::vector<std::pair<std::string, std::string>>& Conventions() {
 
 absl::StatusOr<Pose> ParsePose(const JsonCursor& c) {
   Pose pose;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("translation", 3, pose.translation.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("rotation", 4, pose.rotation.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("translation", 3, pose.translation.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("rotation", 4, pose.rotation.data()));
   return pose;
 }
 
@@ -64,81 +64,81 @@ absl::StatusOr<Vec2> ParseVelocity(const JsonCursor& c) {
 
 absl::StatusOr<FutureTrajectory> ParseFuture(const JsonCursor& c, bool allow_yaw) {
   FutureTrajectory f;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor xy, c.Field("xy"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseMatrix(xy, kFutureSteps, 2, f.xy[0].data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor valid, c.Field("valid"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(valid.ArraySize(kFutureSteps).status());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor xy, c.Field("xy"));
+  MAMBABEV_RETURN_IF_ERROR(ParseMatrix(xy, kFutureSteps, 2, f.xy[0].data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor valid, c.Field("valid"));
+  MAMBABEV_RETURN_IF_ERROR(valid.ArraySize(kFutureSteps).status());
   for (int t = 0; t < kFutureSteps; ++t) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.valid[t], valid.Element(t).Bool());
+    MAMBABEV_ASSIGN_OR_RETURN(f.valid[t], valid.Element(t).Bool());
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> yaw, c.OptionalField("yaw_ego"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> yaw, c.OptionalField("yaw_ego"));
   if (yaw.has_value()) {
     if (!allow_yaw) return yaw->Error("not allowed here (agents only)");
     std::array<double, kFutureSteps> y{};
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(yaw->Numbers(kFutureSteps, y.data()));
+    MAMBABEV_RETURN_IF_ERROR(yaw->Numbers(kFutureSteps, y.data()));
     f.yaw_ego = y;
   }
   return f;
 }
 
 absl::StatusOr<int> ParsePointCount(const JsonCursor& box, const char* key) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> f, box.OptionalField(key));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> f, box.OptionalField(key));
   if (!f.has_value()) return -1;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t n, f->Integer());
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t n, f->Integer());
   if (n < -1 || n > 100000000) return f->Error("expected an integer >= -1 (-1: unknown)");
   return static_cast<int>(n);
 }
 
 absl::StatusOr<GroundTruthBox> ParseBox(const JsonCursor& c) {
   GroundTruthBox b;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.ExpectObject());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.class_name, c.StringField("class_name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.instance_id, c.StringField("instance_id"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("center_global", 3, b.center_global.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("center_ego", 3, b.center_ego.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("size_wlh", 3, b.size_wlh.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("rotation_global", 4, b.rotation_global.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.yaw_ego, c.NumberField("yaw_ego"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor vg, c.Field("velocity_global"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.velocity_global, ParseVelocity(vg));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor ve, c.Field("velocity_ego"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.velocity_ego, ParseVelocity(ve));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.attribute_name, c.StringField("attribute_name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.num_lidar_pts, ParsePointCount(c, "num_lidar_pts"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.num_radar_pts, ParsePointCount(c, "num_radar_pts"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> future, c.OptionalField("future"));
+  MAMBABEV_RETURN_IF_ERROR(c.ExpectObject());
+  MAMBABEV_ASSIGN_OR_RETURN(b.class_name, c.StringField("class_name"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.instance_id, c.StringField("instance_id"));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("center_global", 3, b.center_global.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("center_ego", 3, b.center_ego.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("size_wlh", 3, b.size_wlh.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("rotation_global", 4, b.rotation_global.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(b.yaw_ego, c.NumberField("yaw_ego"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor vg, c.Field("velocity_global"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.velocity_global, ParseVelocity(vg));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor ve, c.Field("velocity_ego"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.velocity_ego, ParseVelocity(ve));
+  MAMBABEV_ASSIGN_OR_RETURN(b.attribute_name, c.StringField("attribute_name"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.num_lidar_pts, ParsePointCount(c, "num_lidar_pts"));
+  MAMBABEV_ASSIGN_OR_RETURN(b.num_radar_pts, ParsePointCount(c, "num_radar_pts"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> future, c.OptionalField("future"));
   if (future.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.future, ParseFuture(*future, /*allow_yaw=*/true));
+    MAMBABEV_ASSIGN_OR_RETURN(b.future, ParseFuture(*future, /*allow_yaw=*/true));
   }
   return b;
 }
 
 absl::StatusOr<RackBox> ParseRack(const JsonCursor& c) {
   RackBox r;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("center_global", 3, r.center_global.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("size_wlh", 3, r.size_wlh.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("rotation_global", 4, r.rotation_global.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("center_global", 3, r.center_global.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("size_wlh", 3, r.size_wlh.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("rotation_global", 4, r.rotation_global.data()));
   return r;
 }
 
 absl::StatusOr<GroundTruth> ParseGroundTruth(const JsonCursor& c) {
   GroundTruth gt;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor boxes, c.Field("boxes"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t n, boxes.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor boxes, c.Field("boxes"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t n, boxes.ArraySize());
   for (size_t i = 0; i < n; ++i) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(GroundTruthBox b, ParseBox(boxes.Element(i)));
+    MAMBABEV_ASSIGN_OR_RETURN(GroundTruthBox b, ParseBox(boxes.Element(i)));
     gt.boxes.push_back(std::move(b));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> ego, c.OptionalField("ego_future"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> ego, c.OptionalField("ego_future"));
   if (ego.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(gt.ego_future, ParseFuture(*ego, /*allow_yaw=*/false));
+    MAMBABEV_ASSIGN_OR_RETURN(gt.ego_future, ParseFuture(*ego, /*allow_yaw=*/false));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> racks,
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> racks,
                                   c.OptionalField("bicycle_racks"));
   if (racks.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t nr, racks->ArraySize());
+    MAMBABEV_ASSIGN_OR_RETURN(size_t nr, racks->ArraySize());
     for (size_t i = 0; i < nr; ++i) {
-      MAMBABEV_TOOLS_ASSIGN_OR_RETURN(RackBox r, ParseRack(racks->Element(i)));
+      MAMBABEV_ASSIGN_OR_RETURN(RackBox r, ParseRack(racks->Element(i)));
       gt.bicycle_racks.push_back(r);
     }
   }
@@ -147,76 +147,76 @@ absl::StatusOr<GroundTruth> ParseGroundTruth(const JsonCursor& c) {
 
 absl::StatusOr<CameraFrame> ParseCamera(const JsonCursor& c) {
   CameraFrame cam;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(cam.name, c.StringField("name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(cam.image_path, c.StringField("image"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t w, c.IntegerField("width"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t h, c.IntegerField("height"));
+  MAMBABEV_ASSIGN_OR_RETURN(cam.name, c.StringField("name"));
+  MAMBABEV_ASSIGN_OR_RETURN(cam.image_path, c.StringField("image"));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t w, c.IntegerField("width"));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t h, c.IntegerField("height"));
   if (w <= 0 || h <= 0 || w > 100000 || h > 100000) {
     return c.Error(absl::StrCat("width/height: expected positive pixel counts, got ", w, "x", h));
   }
   cam.width = static_cast<int>(w);
   cam.height = static_cast<int>(h);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor k, c.Field("intrinsics"));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ParseMatrix(k, 3, 3, cam.intrinsics.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor pose, c.Field("camera_to_ego"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(cam.camera_to_ego, ParsePose(pose));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor k, c.Field("intrinsics"));
+  MAMBABEV_RETURN_IF_ERROR(ParseMatrix(k, 3, 3, cam.intrinsics.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor pose, c.Field("camera_to_ego"));
+  MAMBABEV_ASSIGN_OR_RETURN(cam.camera_to_ego, ParsePose(pose));
   return cam;
 }
 
 absl::StatusOr<CanBusSample> ParseCan(const JsonCursor& c) {
   CanBusSample can;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.NumbersField("velocity_mps", 3, can.velocity_mps.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("velocity_mps", 3, can.velocity_mps.data()));
+  MAMBABEV_RETURN_IF_ERROR(
       c.NumbersField("acceleration_mps2", 3, can.acceleration_mps2.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(can.yaw_rate_radps, c.NumberField("yaw_rate_radps"));
+  MAMBABEV_ASSIGN_OR_RETURN(can.yaw_rate_radps, c.NumberField("yaw_rate_radps"));
   return can;
 }
 
 absl::StatusOr<Frame> ParseFrame(const JsonCursor& c) {
   Frame f;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(c.ExpectObject());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.sample_token, c.StringField("sample_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.timestamp_us, c.IntegerField("timestamp_us"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor pose, c.Field("ego_pose"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.ego_pose, ParsePose(pose));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor cams, c.Field("cameras"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t ncam, cams.ArraySize());
+  MAMBABEV_RETURN_IF_ERROR(c.ExpectObject());
+  MAMBABEV_ASSIGN_OR_RETURN(f.sample_token, c.StringField("sample_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(f.timestamp_us, c.IntegerField("timestamp_us"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor pose, c.Field("ego_pose"));
+  MAMBABEV_ASSIGN_OR_RETURN(f.ego_pose, ParsePose(pose));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor cams, c.Field("cameras"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t ncam, cams.ArraySize());
   for (size_t j = 0; j < ncam; ++j) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(CameraFrame cam, ParseCamera(cams.Element(j)));
+    MAMBABEV_ASSIGN_OR_RETURN(CameraFrame cam, ParseCamera(cams.Element(j)));
     f.cameras.push_back(std::move(cam));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor can, c.Field("can"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.can, ParseCan(can));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor command, c.Field("command"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t cmd, command.Integer());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor can, c.Field("can"));
+  MAMBABEV_ASSIGN_OR_RETURN(f.can, ParseCan(can));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor command, c.Field("command"));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t cmd, command.Integer());
   if (cmd < 0 || cmd > 2) {
     return command.Error(
         absl::StrCat("expected 0 (turn right), 1 (turn left) or 2 (go straight), got ", cmd));
   }
   f.command = static_cast<DrivingCommand>(cmd);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::optional<JsonCursor> gt, c.OptionalField("ground_truth"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> gt, c.OptionalField("ground_truth"));
   if (gt.has_value()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.ground_truth, ParseGroundTruth(*gt));
+    MAMBABEV_ASSIGN_OR_RETURN(f.ground_truth, ParseGroundTruth(*gt));
   }
   return f;
 }
 
 absl::Status CheckHeader(const JsonCursor& root) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string name, format.String());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::string name, format.String());
   if (name != kFormatName) {
     return format.Error(absl::StrCat("expected \"", kFormatName, "\", got \"", name, "\""));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t v, version.Integer());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t v, version.Integer());
   if (v != kSceneFormatVersion) {
     return version.Error(
         absl::StrCat("unsupported version ", v, " (this reader: ", kSceneFormatVersion, ")"));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor conv, root.Field("conventions"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor conv, root.Field("conventions"));
   for (const auto& [key, expected] : Conventions()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor field, conv.Field(key));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string got, field.String());
+    MAMBABEV_ASSIGN_OR_RETURN(JsonCursor field, conv.Field(key));
+    MAMBABEV_ASSIGN_OR_RETURN(std::string got, field.String());
     if (got != expected) {
       return field.Error(absl::StrCat("expected \"", expected, "\", got \"", got, "\""));
     }
@@ -277,7 +277,7 @@ class Validator {
     if (!(k[0] > 0.0) || !(k[4] > 0.0) || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0) {
       return Error(path + ".intrinsics", "expected fx > 0, fy > 0 and last row [0, 0, 1]");
     }
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(
+    MAMBABEV_RETURN_IF_ERROR(
         CheckQuaternion(path + ".camera_to_ego.rotation", cam.camera_to_ego.rotation));
     if (options_.check_images && !fs::is_regular_file(fs::path(scene_dir_) / rel)) {
       return absl::NotFoundError(absl::StrCat(
@@ -291,8 +291,8 @@ class Validator {
       return Error(path + ".class_name", absl::StrCat("unknown class \"", b.class_name,
                                                       "\" (expected a nuScenes detection class)"));
     }
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckSize(path + ".size_wlh", b.size_wlh));
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckQuaternion(path + ".rotation_global", b.rotation_global));
+    MAMBABEV_RETURN_IF_ERROR(CheckSize(path + ".size_wlh", b.size_wlh));
+    MAMBABEV_RETURN_IF_ERROR(CheckQuaternion(path + ".rotation_global", b.rotation_global));
     if (!IsKnownAttribute(b.attribute_name)) {
       return Error(path + ".attribute_name",
                    absl::StrCat("unknown attribute \"", b.attribute_name, "\""));
@@ -312,9 +312,9 @@ class Validator {
                                                    "pose (",
                                                    b.yaw_ego, " vs ", yaw, ")"));
     }
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckVelocity(path, b, ego));
+    MAMBABEV_RETURN_IF_ERROR(CheckVelocity(path, b, ego));
     if (b.future.has_value())
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckFuture(path + ".future", *b.future));
+      MAMBABEV_RETURN_IF_ERROR(CheckFuture(path + ".future", *b.future));
     return absl::OkStatus();
   }
 
@@ -341,16 +341,16 @@ class Validator {
   absl::Status CheckGroundTruth(const std::string& path, const GroundTruth& gt,
                                 const Pose& ego) const {
     for (size_t i = 0; i < gt.boxes.size(); ++i) {
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(
+      MAMBABEV_RETURN_IF_ERROR(
           CheckBox(absl::StrCat(path, ".boxes[", i, "]"), gt.boxes[i], ego));
     }
     if (gt.ego_future.has_value()) {
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckFuture(path + ".ego_future", *gt.ego_future));
+      MAMBABEV_RETURN_IF_ERROR(CheckFuture(path + ".ego_future", *gt.ego_future));
     }
     for (size_t i = 0; i < gt.bicycle_racks.size(); ++i) {
       const std::string p = absl::StrCat(path, ".bicycle_racks[", i, "]");
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckSize(p + ".size_wlh", gt.bicycle_racks[i].size_wlh));
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(
+      MAMBABEV_RETURN_IF_ERROR(CheckSize(p + ".size_wlh", gt.bicycle_racks[i].size_wlh));
+      MAMBABEV_RETURN_IF_ERROR(
           CheckQuaternion(p + ".rotation_global", gt.bicycle_racks[i].rotation_global));
     }
     return absl::OkStatus();
@@ -377,18 +377,18 @@ class Validator {
                      absl::StrCat(f.timestamp_us, " is not after frames[", i - 1, "] (",
                                   scene.frames[i - 1].timestamp_us, ")"));
       }
-      MAMBABEV_TOOLS_RETURN_IF_ERROR(
+      MAMBABEV_RETURN_IF_ERROR(
           CheckQuaternion(p + ".ego_pose.rotation", f.ego_pose.rotation));
       if (f.cameras.size() != scene.cameras.size()) {
         return Error(p + ".cameras", absl::StrCat("expected ", scene.cameras.size(),
                                                   " cameras, got ", f.cameras.size()));
       }
       for (size_t j = 0; j < f.cameras.size(); ++j) {
-        MAMBABEV_TOOLS_RETURN_IF_ERROR(
+        MAMBABEV_RETURN_IF_ERROR(
             CheckCamera(absl::StrCat(p, ".cameras[", j, "]"), f.cameras[j], scene.cameras[j]));
       }
       if (f.ground_truth.has_value()) {
-        MAMBABEV_TOOLS_RETURN_IF_ERROR(
+        MAMBABEV_RETURN_IF_ERROR(
             CheckGroundTruth(p + ".ground_truth", *f.ground_truth, f.ego_pose));
       }
     }
@@ -534,21 +534,21 @@ Json SceneToJson(const Scene& scene) {
 
 absl::StatusOr<Scene> SceneFromJson(const Json& doc, const std::string& file) {
   const JsonCursor root(doc, file);
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(root.ExpectObject());
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(CheckHeader(root));
+  MAMBABEV_RETURN_IF_ERROR(root.ExpectObject());
+  MAMBABEV_RETURN_IF_ERROR(CheckHeader(root));
   Scene scene;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(scene.name, root.StringField("name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(scene.description, root.StringField("description"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor cams, root.Field("cameras"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t ncam, cams.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(scene.name, root.StringField("name"));
+  MAMBABEV_ASSIGN_OR_RETURN(scene.description, root.StringField("description"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor cams, root.Field("cameras"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t ncam, cams.ArraySize());
   for (size_t j = 0; j < ncam; ++j) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string name, cams.Element(j).String());
+    MAMBABEV_ASSIGN_OR_RETURN(std::string name, cams.Element(j).String());
     scene.cameras.push_back(std::move(name));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor frames, root.Field("frames"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t nf, frames.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor frames, root.Field("frames"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t nf, frames.ArraySize());
   for (size_t i = 0; i < nf; ++i) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Frame f, ParseFrame(frames.Element(i)));
+    MAMBABEV_ASSIGN_OR_RETURN(Frame f, ParseFrame(frames.Element(i)));
     scene.frames.push_back(std::move(f));
   }
   return scene;
@@ -561,14 +561,14 @@ absl::Status ValidateScene(const Scene& scene, const std::string& scene_dir,
 
 absl::StatusOr<Scene> ReadScene(const std::string& scene_dir, const SceneCheckOptions& options) {
   const std::string file = ManifestPath(scene_dir);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(file));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Scene scene, SceneFromJson(doc, file));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ValidateScene(scene, scene_dir, options));
+  MAMBABEV_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(file));
+  MAMBABEV_ASSIGN_OR_RETURN(Scene scene, SceneFromJson(doc, file));
+  MAMBABEV_RETURN_IF_ERROR(ValidateScene(scene, scene_dir, options));
   return scene;
 }
 
 absl::Status WriteScene(const Scene& scene, const std::string& scene_dir) {
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ValidateScene(scene, scene_dir, {/*check_images=*/false}));
+  MAMBABEV_RETURN_IF_ERROR(ValidateScene(scene, scene_dir, {/*check_images=*/false}));
   std::error_code ec;
   fs::create_directories(scene_dir, ec);
   if (ec) {

@@ -1,7 +1,7 @@
 // The nuScenes attribute conventions, shared by everything that names an attribute: the scene
 // writers (converter, synthetic generator), the clients' submissions, the trainer's held-out
 // scoring and the server's results. Depends on the standard library only, so any translation
-// unit can include it (tools/scene/scene.h's mambabev::Pose clashes with model/core's).
+// unit can include it (base/ is below model/, scene/ and server/).
 #pragma once
 
 #include <string>

@@ -1,4 +1,4 @@
-#include "tools/synth/rng.h"
+#include "base/rng.h"
 
 #include <cstdio>
 

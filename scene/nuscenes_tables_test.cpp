@@ -1,4 +1,4 @@
-#include "tools/scene/nuscenes_tables.h"
+#include "scene/nuscenes_tables.h"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <functional>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/nuscenes_fixture.h"
+#include "scene/nuscenes_fixture.h"
 
 namespace mambabev {
 namespace {

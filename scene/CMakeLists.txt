@@ -1,11 +1,12 @@
-# tools/scene: the scene directory format (manifest types, validating reader, writer) and the
-# nuScenes converter (nuscenes_tables.h, nuscenes_convert.h).
-# Depends on nlohmann-json and Abseil only (no LibTorch, no OpenCV).
+# scene/: the scene directory format (manifest types, validating reader, writer), its geometry and
+# the nuScenes converter (nuscenes_tables.h, nuscenes_convert.h): the library the client, the
+# trainer, the evaluator, the renderer and the scene CLI read scenes with. Depends on base/, the
+# model's plain-C++ rig target (poses), nlohmann-json and Abseil (no LibTorch, no OpenCV); the
+# server does not depend on it.
 find_package(nlohmann_json 3.9 REQUIRED)
 find_package(absl REQUIRED)
 
 add_library(mambabev_scene STATIC
-  attributes.cpp
   box_util.cpp
   geometry.cpp
   json_cursor.cpp
@@ -15,7 +16,7 @@ add_library(mambabev_scene STATIC
   subcommand_flags.cpp
 )
 target_include_directories(mambabev_scene PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mambabev_scene PUBLIC nlohmann_json::nlohmann_json absl::status absl::statusor
+target_link_libraries(mambabev_scene PUBLIC mambabev_base mambabev_rig nlohmann_json::nlohmann_json absl::status absl::statusor
                       absl::str_format absl::strings)
 target_compile_options(mambabev_scene PRIVATE ${MAMBABEV_WARNINGS})
 

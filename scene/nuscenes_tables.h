@@ -20,7 +20,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 

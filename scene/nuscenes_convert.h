@@ -13,8 +13,8 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "tools/scene/nuscenes_tables.h"
-#include "tools/scene/scene.h"
+#include "scene/nuscenes_tables.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

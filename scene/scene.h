@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 

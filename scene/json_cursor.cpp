@@ -1,4 +1,4 @@
-#include "tools/scene/json_cursor.h"
+#include "scene/json_cursor.h"
 
 #include <cmath>
 #include <fstream>

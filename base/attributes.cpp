@@ -1,4 +1,4 @@
-#include "tools/scene/attributes.h"
+#include "base/attributes.h"
 
 namespace mambabev {
 

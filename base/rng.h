@@ -1,7 +1,7 @@
-// Seeded pseudo-random numbers for the synthetic scene generator. std::mt19937_64's raw output
-// is fixed by the C++ standard, but std::uniform_real_distribution and friends are not (they
-// differ between standard libraries), so the distributions are implemented here: a seed gives
-// the same values everywhere. Not thread-safe (one Rng per thread).
+// Seeded pseudo-random numbers for the synthetic scene generator and the trainer.
+// std::mt19937_64's raw output is fixed by the C++ standard, but std::uniform_real_distribution
+// and friends are not (they differ between standard libraries), so the distributions are
+// implemented here: a seed gives the same values everywhere. Not thread-safe (one Rng per thread).
 #pragma once
 
 #include <cstdint>

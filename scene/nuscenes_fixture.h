@@ -34,7 +34,7 @@
 #include <string>
 
 #include "absl/status/status.h"
-#include "tools/scene/json_cursor.h"
+#include "scene/json_cursor.h"
 
 namespace mambabev {
 

@@ -1,4 +1,4 @@
-#include "tools/scene/nuscenes_fixture.h"
+#include "scene/nuscenes_fixture.h"
 
 #include <cmath>
 #include <filesystem>
@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 namespace {

@@ -1,11 +1,11 @@
-#include "tools/scene/box_util.h"
-#include "tools/scene/attributes.h"
+#include "scene/box_util.h"
+#include "base/attributes.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {

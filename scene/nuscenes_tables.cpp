@@ -1,12 +1,12 @@
-#include "tools/scene/nuscenes_tables.h"
+#include "scene/nuscenes_tables.h"
 
 #include <cmath>
 #include <filesystem>
 #include <functional>
 #include <unordered_set>
 
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/status_macros.h"
+#include "scene/json_cursor.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -15,10 +15,10 @@ namespace fs = std::filesystem;
 
 absl::StatusOr<Quat> ParseUnitQuaternion(const JsonCursor& row, absl::string_view key) {
   Quat q;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(row.NumbersField(key, 4, q.data()));
+  MAMBABEV_RETURN_IF_ERROR(row.NumbersField(key, 4, q.data()));
   const double n = Norm(q);
   if (std::fabs(n - 1.0) > kUnitQuaternionTolerance) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor field, row.Field(key));
+    MAMBABEV_ASSIGN_OR_RETURN(JsonCursor field, row.Field(key));
     return field.Error(absl::StrCat("not a unit quaternion (norm ", n, ")"));
   }
   return q;
@@ -26,15 +26,15 @@ absl::StatusOr<Quat> ParseUnitQuaternion(const JsonCursor& row, absl::string_vie
 
 absl::StatusOr<Pose> ParsePose(const JsonCursor& row) {
   Pose pose;
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(row.NumbersField("translation", 3, pose.translation.data()));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(pose.rotation, ParseUnitQuaternion(row, "rotation"));
+  MAMBABEV_RETURN_IF_ERROR(row.NumbersField("translation", 3, pose.translation.data()));
+  MAMBABEV_ASSIGN_OR_RETURN(pose.rotation, ParseUnitQuaternion(row, "rotation"));
   return pose;
 }
 
 absl::StatusOr<int> ParseCount(const JsonCursor& row, absl::string_view key) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(int64_t n, row.IntegerField(key));
+  MAMBABEV_ASSIGN_OR_RETURN(int64_t n, row.IntegerField(key));
   if (n < 0 || n > 100000000) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor field, row.Field(key));
+    MAMBABEV_ASSIGN_OR_RETURN(JsonCursor field, row.Field(key));
     return field.Error(absl::StrCat("expected a count >= 0, got ", n));
   }
   return static_cast<int>(n);
@@ -42,46 +42,46 @@ absl::StatusOr<int> ParseCount(const JsonCursor& row, absl::string_view key) {
 
 absl::StatusOr<NuScenesScene> ParseScene(const JsonCursor& row) {
   NuScenesScene s;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.name, row.StringField("name"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.description, row.StringField("description"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.first_sample_token, row.StringField("first_sample_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.name, row.StringField("name"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.description, row.StringField("description"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.first_sample_token, row.StringField("first_sample_token"));
   return s;
 }
 
 absl::StatusOr<NuScenesSample> ParseSample(const JsonCursor& row) {
   NuScenesSample s;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.timestamp_us, row.IntegerField("timestamp"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.prev, row.StringField("prev"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.next, row.StringField("next"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.scene_token, row.StringField("scene_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.timestamp_us, row.IntegerField("timestamp"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.prev, row.StringField("prev"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.next, row.StringField("next"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.scene_token, row.StringField("scene_token"));
   return s;
 }
 
 absl::StatusOr<NuScenesSampleData> ParseSampleData(const JsonCursor& row) {
   NuScenesSampleData d;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.sample_token, row.StringField("sample_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.ego_pose_token, row.StringField("ego_pose_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.calibrated_sensor_token,
+  MAMBABEV_ASSIGN_OR_RETURN(d.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.sample_token, row.StringField("sample_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.ego_pose_token, row.StringField("ego_pose_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.calibrated_sensor_token,
                                   row.StringField("calibrated_sensor_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.timestamp_us, row.IntegerField("timestamp"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor key_frame, row.Field("is_key_frame"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.is_key_frame, key_frame.Bool());
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.filename, row.StringField("filename"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.width, ParseCount(row, "width"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(d.height, ParseCount(row, "height"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.timestamp_us, row.IntegerField("timestamp"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor key_frame, row.Field("is_key_frame"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.is_key_frame, key_frame.Bool());
+  MAMBABEV_ASSIGN_OR_RETURN(d.filename, row.StringField("filename"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.width, ParseCount(row, "width"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.height, ParseCount(row, "height"));
   return d;
 }
 
 absl::StatusOr<NuScenesCalibratedSensor> ParseCalibratedSensor(const JsonCursor& row) {
   NuScenesCalibratedSensor c;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(c.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(c.sensor_token, row.StringField("sensor_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(c.sensor_to_ego, ParsePose(row));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor k, row.Field("camera_intrinsic"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t rows, k.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(c.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(c.sensor_token, row.StringField("sensor_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(c.sensor_to_ego, ParsePose(row));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor k, row.Field("camera_intrinsic"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t rows, k.ArraySize());
   if (rows == 0) return c;  // not a camera
   if (rows != 3) return k.Error("expected [] or 3x3 numbers");
   std::array<double, 9> m{};
@@ -96,58 +96,58 @@ absl::StatusOr<NuScenesCalibratedSensor> ParseCalibratedSensor(const JsonCursor&
 
 absl::StatusOr<NuScenesSensor> ParseSensor(const JsonCursor& row) {
   NuScenesSensor s;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.channel, row.StringField("channel"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(s.modality, row.StringField("modality"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.channel, row.StringField("channel"));
+  MAMBABEV_ASSIGN_OR_RETURN(s.modality, row.StringField("modality"));
   return s;
 }
 
 absl::StatusOr<NuScenesEgoPose> ParseEgoPose(const JsonCursor& row) {
   NuScenesEgoPose p;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(p.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(p.timestamp_us, row.IntegerField("timestamp"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(p.ego_to_global, ParsePose(row));
+  MAMBABEV_ASSIGN_OR_RETURN(p.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(p.timestamp_us, row.IntegerField("timestamp"));
+  MAMBABEV_ASSIGN_OR_RETURN(p.ego_to_global, ParsePose(row));
   return p;
 }
 
 absl::StatusOr<NuScenesAnnotation> ParseAnnotation(const JsonCursor& row) {
   NuScenesAnnotation a;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.sample_token, row.StringField("sample_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.instance_token, row.StringField("instance_token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor attributes, row.Field("attribute_tokens"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(size_t n, attributes.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(a.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.sample_token, row.StringField("sample_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.instance_token, row.StringField("instance_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor attributes, row.Field("attribute_tokens"));
+  MAMBABEV_ASSIGN_OR_RETURN(size_t n, attributes.ArraySize());
   for (size_t i = 0; i < n; ++i) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(std::string t, attributes.Element(i).String());
+    MAMBABEV_ASSIGN_OR_RETURN(std::string t, attributes.Element(i).String());
     a.attribute_tokens.push_back(std::move(t));
   }
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(row.NumbersField("translation", 3, a.translation.data()));
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(row.NumbersField("size", 3, a.size_wlh.data()));
+  MAMBABEV_RETURN_IF_ERROR(row.NumbersField("translation", 3, a.translation.data()));
+  MAMBABEV_RETURN_IF_ERROR(row.NumbersField("size", 3, a.size_wlh.data()));
   for (double s : a.size_wlh) {
     if (!(s > 0.0)) {
-      MAMBABEV_TOOLS_ASSIGN_OR_RETURN(JsonCursor size, row.Field("size"));
+      MAMBABEV_ASSIGN_OR_RETURN(JsonCursor size, row.Field("size"));
       return size.Error(absl::StrCat("sizes must be > 0, got ", s));
     }
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.rotation, ParseUnitQuaternion(row, "rotation"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.prev, row.StringField("prev"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.next, row.StringField("next"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.num_lidar_pts, ParseCount(row, "num_lidar_pts"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(a.num_radar_pts, ParseCount(row, "num_radar_pts"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.rotation, ParseUnitQuaternion(row, "rotation"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.prev, row.StringField("prev"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.next, row.StringField("next"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.num_lidar_pts, ParseCount(row, "num_lidar_pts"));
+  MAMBABEV_ASSIGN_OR_RETURN(a.num_radar_pts, ParseCount(row, "num_radar_pts"));
   return a;
 }
 
 absl::StatusOr<NuScenesInstance> ParseInstance(const JsonCursor& row) {
   NuScenesInstance i;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(i.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(i.category_token, row.StringField("category_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(i.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(i.category_token, row.StringField("category_token"));
   return i;
 }
 
 absl::StatusOr<NuScenesNamedRow> ParseNamedRow(const JsonCursor& row) {
   NuScenesNamedRow r;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(r.token, row.StringField("token"));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(r.name, row.StringField("name"));
+  MAMBABEV_ASSIGN_OR_RETURN(r.token, row.StringField("token"));
+  MAMBABEV_ASSIGN_OR_RETURN(r.name, row.StringField("name"));
   return r;
 }
 
@@ -161,14 +161,14 @@ absl::StatusOr<NuScenesTable<Row>> LoadTable(
   if (!fs::is_regular_file(file)) {
     return absl::NotFoundError(absl::StrCat(file, ": missing nuScenes table \"", name, "\""));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const Json doc, ParseJsonFile(file));
+  MAMBABEV_ASSIGN_OR_RETURN(const Json doc, ParseJsonFile(file));
   const JsonCursor root(doc, file);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const size_t n, root.ArraySize());
+  MAMBABEV_ASSIGN_OR_RETURN(const size_t n, root.ArraySize());
   std::vector<Row> rows;
   std::unordered_map<std::string, size_t> first_row;
   for (size_t i = 0; i < n; ++i) {
     const JsonCursor element = root.Element(i);
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(Row row, parse(element));
+    MAMBABEV_ASSIGN_OR_RETURN(Row row, parse(element));
     const auto [it, inserted] = first_row.emplace(row.token, i);
     if (!inserted) {
       return element.Error(
@@ -209,27 +209,27 @@ absl::StatusOr<NuScenesTables> LoadNuScenesTables(const std::string& dataroot,
                      version, "\")"));
   }
   NuScenesTables t;
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.scene, LoadTable(dir, "scene", &ParseScene));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.sample, LoadTable(dir, "sample", &ParseSample));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(t.scene, LoadTable(dir, "scene", &ParseScene));
+  MAMBABEV_ASSIGN_OR_RETURN(t.sample, LoadTable(dir, "sample", &ParseSample));
+  MAMBABEV_ASSIGN_OR_RETURN(
       t.sample_data,
       LoadTable<NuScenesSampleData>(dir, "sample_data", &ParseSampleData,
                                     [](const NuScenesSampleData& d) { return d.is_key_frame; }));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.calibrated_sensor,
+  MAMBABEV_ASSIGN_OR_RETURN(t.calibrated_sensor,
                                   LoadTable(dir, "calibrated_sensor", &ParseCalibratedSensor));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.sensor, LoadTable(dir, "sensor", &ParseSensor));
+  MAMBABEV_ASSIGN_OR_RETURN(t.sensor, LoadTable(dir, "sensor", &ParseSensor));
   std::unordered_set<std::string> keyframe_poses;
   for (const NuScenesSampleData& d : t.sample_data.rows()) keyframe_poses.insert(d.ego_pose_token);
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       t.ego_pose,
       LoadTable<NuScenesEgoPose>(dir, "ego_pose", &ParseEgoPose, [&](const NuScenesEgoPose& p) {
         return keyframe_poses.count(p.token) > 0;
       }));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.sample_annotation,
+  MAMBABEV_ASSIGN_OR_RETURN(t.sample_annotation,
                                   LoadTable(dir, "sample_annotation", &ParseAnnotation));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.instance, LoadTable(dir, "instance", &ParseInstance));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.category, LoadTable(dir, "category", &ParseNamedRow));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(t.attribute, LoadTable(dir, "attribute", &ParseNamedRow));
+  MAMBABEV_ASSIGN_OR_RETURN(t.instance, LoadTable(dir, "instance", &ParseInstance));
+  MAMBABEV_ASSIGN_OR_RETURN(t.category, LoadTable(dir, "category", &ParseNamedRow));
+  MAMBABEV_ASSIGN_OR_RETURN(t.attribute, LoadTable(dir, "attribute", &ParseNamedRow));
   IndexBySample(&t);
   return t;
 }

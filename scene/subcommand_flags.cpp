@@ -1,4 +1,4 @@
-#include "tools/scene/subcommand_flags.h"
+#include "scene/subcommand_flags.h"
 
 #include "absl/strings/str_cat.h"
 

@@ -1,6 +1,6 @@
 // Conversion of the fixture release (nuscenes_fixture.h) checked against hand-computed values.
 // Scene-0001's ego faces global +y, so a global offset (dx, dy) is (dy, -dx) in its ego frame.
-#include "tools/scene/nuscenes_convert.h"
+#include "scene/nuscenes_convert.h"
 
 #include <gtest/gtest.h>
 
@@ -10,8 +10,8 @@
 #include <functional>
 
 #include "absl/strings/str_cat.h"
-#include "tools/scene/nuscenes_fixture.h"
-#include "tools/scene/scene_io.h"
+#include "scene/nuscenes_fixture.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {

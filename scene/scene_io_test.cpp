@@ -1,4 +1,4 @@
-#include "tools/scene/scene_io.h"
+#include "scene/scene_io.h"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 namespace mambabev {
 namespace {

@@ -12,8 +12,8 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "tools/scene/json_cursor.h"
-#include "tools/scene/scene.h"
+#include "scene/json_cursor.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

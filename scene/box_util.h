@@ -4,8 +4,8 @@
 
 #include <string>
 
-#include "tools/scene/geometry.h"
-#include "tools/scene/scene.h"
+#include "scene/geometry.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 

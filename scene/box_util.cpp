@@ -1,4 +1,4 @@
-#include "tools/scene/box_util.h"
+#include "scene/box_util.h"
 
 #include <cmath>
 

@@ -1,6 +1,8 @@
-#include "tools/scene/geometry.h"
+#include "scene/geometry.h"
 
 #include <cmath>
+
+#include "base/rotation.h"
 
 namespace mambabev {
 
@@ -22,13 +24,11 @@ Quat Multiply(const Quat& a, const Quat& b) {
           a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]};
 }
 
-Vec3 Rotate(const Quat& q_in, const Vec3& v) {
-  const Quat q = Normalized(q_in);
-  const double w = q[0], x = q[1], y = q[2], z = q[3];
-  return {
-      (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y - w * z) * v[1] + 2 * (x * z + w * y) * v[2],
-      2 * (x * y + w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z - w * x) * v[2],
-      2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]};
+Vec3 Rotate(const Quat& q, const Vec3& v) {
+  const Rotation3 r = RotationMatrix(q);
+  return {r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
+          r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
+          r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2]};
 }
 
 double QuaternionYaw(const Quat& q) {

@@ -1,4 +1,4 @@
-#include "tools/scene/nuscenes_convert.h"
+#include "scene/nuscenes_convert.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,8 +9,8 @@
 
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include "tools/scene/scene_io.h"
-#include "tools/scene/status_macros.h"
+#include "scene/scene_io.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {
@@ -53,14 +53,14 @@ absl::StatusOr<std::map<std::string, Keyframe>> KeyframesOf(const NuScenesTables
     const NuScenesSampleData& d = t.sample_data.rows()[index];
     Keyframe k;
     k.data = &d;
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         k.calibration, t.calibrated_sensor.Get(
                            d.calibrated_sensor_token,
                            NuScenesReferrer(t.sample_data, d.token, "calibrated_sensor_token")));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         k.ego, t.ego_pose.Get(d.ego_pose_token,
                               NuScenesReferrer(t.sample_data, d.token, "ego_pose_token")));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         const NuScenesSensor* sensor,
         t.sensor.Get(k.calibration->sensor_token,
                      NuScenesReferrer(t.calibrated_sensor, k.calibration->token, "sensor_token")));
@@ -127,7 +127,7 @@ absl::StatusOr<std::string> AttributeName(const NuScenesTables& t, const NuScene
         absl::StrCat(referrer, ": ", a.attribute_tokens.size(),
                      " attributes; the devkit's ground truth allows at most one"));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const NuScenesNamedRow* attribute,
+  MAMBABEV_ASSIGN_OR_RETURN(const NuScenesNamedRow* attribute,
                                   t.attribute.Get(a.attribute_tokens[0], referrer));
   if (!IsKnownAttribute(attribute->name)) {
     return absl::InvalidArgumentError(
@@ -147,7 +147,7 @@ absl::StatusOr<GroundTruthBox> MakeBox(const NuScenesTables& t, const NuScenesAn
   b.size_wlh = a.size_wlh;
   b.rotation_global = a.rotation;
   b.yaw_ego = QuaternionYaw(Multiply(Conjugate(ego.rotation), a.rotation));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.velocity_global, NuScenesBoxVelocity(t, a));
+  MAMBABEV_ASSIGN_OR_RETURN(b.velocity_global, NuScenesBoxVelocity(t, a));
   if (std::isnan(b.velocity_global[0])) {
     b.velocity_ego = b.velocity_global;
   } else {
@@ -155,7 +155,7 @@ absl::StatusOr<GroundTruthBox> MakeBox(const NuScenesTables& t, const NuScenesAn
         Rotate(Conjugate(ego.rotation), {b.velocity_global[0], b.velocity_global[1], 0.0});
     b.velocity_ego = {v[0], v[1]};
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(b.attribute_name, AttributeName(t, a));
+  MAMBABEV_ASSIGN_OR_RETURN(b.attribute_name, AttributeName(t, a));
   b.num_lidar_pts = a.num_lidar_pts;
   b.num_radar_pts = a.num_radar_pts;
   return b;
@@ -169,11 +169,11 @@ absl::StatusOr<GroundTruth> GroundTruthOf(const NuScenesTables& t, const NuScene
   if (it == t.annotations_of_sample.end()) return gt;
   for (size_t index : it->second) {
     const NuScenesAnnotation& a = t.sample_annotation.rows()[index];
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         const NuScenesInstance* instance,
         t.instance.Get(a.instance_token,
                        NuScenesReferrer(t.sample_annotation, a.token, "instance_token")));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         const NuScenesNamedRow* category,
         t.category.Get(instance->category_token,
                        NuScenesReferrer(t.instance, instance->token, "category_token")));
@@ -183,7 +183,7 @@ absl::StatusOr<GroundTruth> GroundTruthOf(const NuScenesTables& t, const NuScene
     }
     const std::string class_name = NuScenesDetectionClass(category->name);
     if (class_name.empty()) continue;
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(GroundTruthBox box, MakeBox(t, a, class_name, ego));
+    MAMBABEV_ASSIGN_OR_RETURN(GroundTruthBox box, MakeBox(t, a, class_name, ego));
     gt.boxes.push_back(std::move(box));
   }
   return gt;
@@ -194,8 +194,8 @@ absl::StatusOr<GroundTruth> GroundTruthOf(const NuScenesTables& t, const NuScene
 absl::StatusOr<Frame> ConvertSample(const NuScenesTables& t, const std::string& dataroot,
                                     const NuScenesSample& sample, int frame_index, bool labelled,
                                     Pose* lidar_to_global, std::vector<SceneImage>* images) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const auto keyframes, KeyframesOf(t, sample));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const Keyframe lidar,
+  MAMBABEV_ASSIGN_OR_RETURN(const auto keyframes, KeyframesOf(t, sample));
+  MAMBABEV_ASSIGN_OR_RETURN(const Keyframe lidar,
                                   RequireChannel(t, sample, keyframes, kNuScenesReferenceChannel));
   Frame f;
   f.sample_token = sample.token;
@@ -203,14 +203,14 @@ absl::StatusOr<Frame> ConvertSample(const NuScenesTables& t, const std::string& 
   f.ego_pose = lidar.ego->ego_to_global;
   *lidar_to_global = Compose(f.ego_pose, lidar.calibration->sensor_to_ego);
   for (const std::string& channel : NuScenesCameraChannels()) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const Keyframe k,
+    MAMBABEV_ASSIGN_OR_RETURN(const Keyframe k,
                                     RequireChannel(t, sample, keyframes, channel));
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         CameraFrame camera, MakeCamera(t, dataroot, channel, k, f.ego_pose, frame_index, images));
     f.cameras.push_back(std::move(camera));
   }
   if (labelled) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(f.ground_truth, GroundTruthOf(t, sample, f.ego_pose));
+    MAMBABEV_ASSIGN_OR_RETURN(f.ground_truth, GroundTruthOf(t, sample, f.ego_pose));
   }
   return f;
 }
@@ -225,7 +225,7 @@ absl::StatusOr<std::vector<const NuScenesSample*>> SamplesOf(const NuScenesTable
       return absl::InvalidArgumentError(
           absl::StrCat(referrer, ": the sample chain of scene \"", scene.name, "\" has a cycle"));
     }
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const NuScenesSample* s, t.sample.Get(token, referrer));
+    MAMBABEV_ASSIGN_OR_RETURN(const NuScenesSample* s, t.sample.Get(token, referrer));
     if (s->scene_token != scene.token) {
       return absl::InvalidArgumentError(absl::StrCat(
           NuScenesReferrer(t.sample, s->token, "scene_token"), ": \"", s->scene_token,
@@ -315,7 +315,7 @@ absl::StatusOr<ConvertedScene> ConvertScene(const NuScenesTables& t, const std::
                                                    ": \"", scene.name,
                                                    "\" cannot name a directory"));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const auto samples, SamplesOf(t, scene));
+  MAMBABEV_ASSIGN_OR_RETURN(const auto samples, SamplesOf(t, scene));
   const bool labelled = !t.sample_annotation.rows().empty();
   ConvertedScene out;
   out.scene.name = scene.name;
@@ -323,14 +323,14 @@ absl::StatusOr<ConvertedScene> ConvertScene(const NuScenesTables& t, const std::
   out.scene.cameras = NuScenesCameraChannels();
   std::vector<Pose> lidar_to_global(samples.size());
   for (size_t i = 0; i < samples.size(); ++i) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         Frame frame, ConvertSample(t, dataroot, *samples[i], static_cast<int>(i), labelled,
                                    &lidar_to_global[i], &out.images));
     out.scene.frames.push_back(std::move(frame));
   }
   FillCanFromPoses(&out.scene.frames);
   FillFutureAndCommand(lidar_to_global, &out.scene.frames);
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(ValidateScene(out.scene, scene.name, {/*check_images=*/false}));
+  MAMBABEV_RETURN_IF_ERROR(ValidateScene(out.scene, scene.name, {/*check_images=*/false}));
   return out;
 }
 
@@ -436,20 +436,20 @@ absl::StatusOr<Vec2> NuScenesBoxVelocity(const NuScenesTables& t, const NuScenes
   const NuScenesAnnotation* first = &a;
   const NuScenesAnnotation* last = &a;
   if (has_prev) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         first,
         t.sample_annotation.Get(a.prev, NuScenesReferrer(t.sample_annotation, a.token, "prev")));
   }
   if (has_next) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+    MAMBABEV_ASSIGN_OR_RETURN(
         last,
         t.sample_annotation.Get(a.next, NuScenesReferrer(t.sample_annotation, a.token, "next")));
   }
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       const NuScenesSample* first_sample,
       t.sample.Get(first->sample_token,
                    NuScenesReferrer(t.sample_annotation, first->token, "sample_token")));
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(
+  MAMBABEV_ASSIGN_OR_RETURN(
       const NuScenesSample* last_sample,
       t.sample.Get(last->sample_token,
                    NuScenesReferrer(t.sample_annotation, last->token, "sample_token")));
@@ -469,10 +469,10 @@ absl::StatusOr<Vec2> NuScenesBoxVelocity(const NuScenesTables& t, const NuScenes
 absl::StatusOr<std::vector<ConvertedScene>> ConvertNuScenes(
     const NuScenesTables& tables, const std::string& dataroot,
     const std::vector<std::string>& scene_names) {
-  MAMBABEV_TOOLS_ASSIGN_OR_RETURN(const auto selected, SelectScenes(tables, scene_names));
+  MAMBABEV_ASSIGN_OR_RETURN(const auto selected, SelectScenes(tables, scene_names));
   std::vector<ConvertedScene> out;
   for (const NuScenesScene* scene : selected) {
-    MAMBABEV_TOOLS_ASSIGN_OR_RETURN(ConvertedScene converted,
+    MAMBABEV_ASSIGN_OR_RETURN(ConvertedScene converted,
                                     ConvertScene(tables, dataroot, *scene));
     out.push_back(std::move(converted));
   }
@@ -491,9 +491,9 @@ absl::Status WriteConvertedScene(const ConvertedScene& converted, const std::str
   fs::remove_all(partial, ec);
   DirectoryGuard guard(partial);
   for (const SceneImage& image : converted.images) {
-    MAMBABEV_TOOLS_RETURN_IF_ERROR(PlaceImage(image, partial));
+    MAMBABEV_RETURN_IF_ERROR(PlaceImage(image, partial));
   }
-  MAMBABEV_TOOLS_RETURN_IF_ERROR(WriteScene(converted.scene, partial.string()));
+  MAMBABEV_RETURN_IF_ERROR(WriteScene(converted.scene, partial.string()));
   fs::remove_all(target, ec);
   if (ec) {
     return absl::PermissionDeniedError(

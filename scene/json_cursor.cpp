@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "base/status_macros.h"
 
 namespace mambabev {
 
@@ -43,6 +44,19 @@ std::string JsonCursor::ChildPath(absl::string_view key) const {
 
 absl::Status JsonCursor::ExpectObject() const {
   return value_->is_object() ? absl::OkStatus() : Error("expected an object");
+}
+
+absl::Status JsonCursor::ExpectFormat(absl::string_view name, int64_t version) const {
+  MAMBABEV_ASSIGN_OR_RETURN(const JsonCursor format, Field("format"));
+  MAMBABEV_ASSIGN_OR_RETURN(const std::string got, format.String());
+  if (got != name) return format.Error(absl::StrCat("expected \"", name, "\", got \"", got, "\""));
+  MAMBABEV_ASSIGN_OR_RETURN(const JsonCursor format_version, Field("format_version"));
+  MAMBABEV_ASSIGN_OR_RETURN(const int64_t v, format_version.Integer());
+  if (v != version) {
+    return format_version.Error(
+        absl::StrCat("unsupported version ", v, " (this reader: ", version, ")"));
+  }
+  return absl::OkStatus();
 }
 
 absl::StatusOr<JsonCursor> JsonCursor::Field(absl::string_view key) const {

@@ -62,6 +62,10 @@ class JsonCursor {
   absl::StatusOr<std::string> StringField(absl::string_view key) const;
   absl::Status NumbersField(absl::string_view key, size_t n, double* out) const;
 
+  // The header every versioned file of the project starts with: "format" must be `name` and
+  // "format_version" must be `version` (errors name what was found, and this reader's version).
+  absl::Status ExpectFormat(absl::string_view name, int64_t version) const;
+
  private:
   std::string ChildPath(absl::string_view key) const;
 

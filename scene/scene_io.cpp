@@ -202,17 +202,7 @@ absl::StatusOr<Frame> ParseFrame(const JsonCursor& c) {
 }
 
 absl::Status CheckHeader(const JsonCursor& root) {
-  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
-  MAMBABEV_ASSIGN_OR_RETURN(std::string name, format.String());
-  if (name != kFormatName) {
-    return format.Error(absl::StrCat("expected \"", kFormatName, "\", got \"", name, "\""));
-  }
-  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
-  MAMBABEV_ASSIGN_OR_RETURN(int64_t v, version.Integer());
-  if (v != kSceneFormatVersion) {
-    return version.Error(
-        absl::StrCat("unsupported version ", v, " (this reader: ", kSceneFormatVersion, ")"));
-  }
+  MAMBABEV_RETURN_IF_ERROR(root.ExpectFormat(kFormatName, kSceneFormatVersion));
   MAMBABEV_ASSIGN_OR_RETURN(JsonCursor conv, root.Field("conventions"));
   for (const auto& [key, expected] : Conventions()) {
     MAMBABEV_ASSIGN_OR_RETURN(JsonCursor field, conv.Field(key));

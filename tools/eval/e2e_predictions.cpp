@@ -78,14 +78,7 @@ absl::StatusOr<E2eSamplePrediction> ParseSample(const JsonCursor& c,
 absl::StatusOr<E2ePredictions> ParseE2ePredictions(const Json& doc, const std::string& file,
                                                    const E2eRequirements& required) {
   const JsonCursor root(doc, file);
-  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor format, root.Field("format"));
-  MAMBABEV_ASSIGN_OR_RETURN(std::string name, format.String());
-  if (name != kFormatName) {
-    return format.Error(absl::StrCat("expected \"", kFormatName, "\", got \"", name, "\""));
-  }
-  MAMBABEV_ASSIGN_OR_RETURN(JsonCursor version, root.Field("format_version"));
-  MAMBABEV_ASSIGN_OR_RETURN(int64_t v, version.Integer());
-  if (v != kFormatVersion) return version.Error(absl::StrCat("unsupported version ", v));
+  MAMBABEV_RETURN_IF_ERROR(root.ExpectFormat(kFormatName, kFormatVersion));
   MAMBABEV_ASSIGN_OR_RETURN(JsonCursor results, root.Field("results"));
   MAMBABEV_RETURN_IF_ERROR(results.ExpectObject());
   E2ePredictions out;

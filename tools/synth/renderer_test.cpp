@@ -112,14 +112,8 @@ TEST(RendererTest, CarBackFaceHasTheClassColourAlsoAfterJpeg) {
   const Rgb expected = ExpectedFaceColor(BackColor(StyleOf(kClassCar).color), frame.frame, -1.0);
   EXPECT_EQ(ColorAt(image, px), expected);
   // The written JPEG (quality 90) keeps the colour within a few levels.
-  cv::Mat bgr(image.height, image.width, CV_8UC3);
-  for (int i = 0; i < image.width * image.height; ++i) {
-    bgr.data[3 * i] = image.color[i].b;
-    bgr.data[3 * i + 1] = image.color[i].g;
-    bgr.data[3 * i + 2] = image.color[i].r;
-  }
-  std::vector<uint8_t> bytes;
-  ASSERT_TRUE(cv::imencode(".jpg", bgr, bytes, {cv::IMWRITE_JPEG_QUALITY, 90}));
+  const std::vector<uint8_t> bytes = EncodeJpeg(image);
+  ASSERT_FALSE(bytes.empty());
   const cv::Mat decoded = cv::imdecode(bytes, cv::IMREAD_COLOR);
   const cv::Vec3b got = decoded.at<cv::Vec3b>(px[1], px[0]);
   EXPECT_LE(ColorDistance({got[2], got[1], got[0]}, expected), 15);

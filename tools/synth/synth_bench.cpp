@@ -7,8 +7,6 @@
 
 #include <chrono>
 #include <cstdio>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
 
@@ -33,17 +31,6 @@ struct Timer {
   double wall() const { return WallSeconds() - wall0; }
 };
 
-size_t EncodeJpeg(const mambabev::RenderTarget& image) {
-  cv::Mat bgr(image.height, image.width, CV_8UC3);
-  for (int i = 0; i < image.width * image.height; ++i) {
-    bgr.data[3 * i] = image.color[i].b;
-    bgr.data[3 * i + 1] = image.color[i].g;
-    bgr.data[3 * i + 2] = image.color[i].r;
-  }
-  std::vector<uint8_t> bytes;
-  cv::imencode(".jpg", bgr, bytes, {cv::IMWRITE_JPEG_QUALITY, 90});
-  return bytes.size();
-}
 
 }  // namespace
 
@@ -85,7 +72,7 @@ int main(int argc, char** argv) {
     render_wall += render.wall();
     boxes += frame.frame.ground_truth->boxes.size();
     Timer jpeg;
-    for (const mambabev::RenderTarget& image : frame.images) jpeg_bytes += EncodeJpeg(image);
+    for (const mambabev::RenderTarget& image : frame.images) jpeg_bytes += mambabev::EncodeJpeg(image).size();
     jpeg_cpu += jpeg.cpu();
     jpeg_wall += jpeg.wall();
   }

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -90,23 +91,16 @@ CameraFrame MakeCameraFrame(const RigCamera& cam, int frame_index) {
 }
 
 absl::Status WriteJpeg(const RenderTarget& image, const std::string& path) {
-  cv::Mat bgr(image.height, image.width, CV_8UC3);
-  for (int v = 0; v < image.height; ++v) {
-    uint8_t* row = bgr.ptr<uint8_t>(v);
-    for (int u = 0; u < image.width; ++u) {
-      const Rgb& c = image.color[v * image.width + u];
-      row[3 * u] = c.b;
-      row[3 * u + 1] = c.g;
-      row[3 * u + 2] = c.r;
-    }
-  }
-  bool ok = false;
+  std::vector<uint8_t> bytes;
   try {
-    ok = cv::imwrite(path, bgr, {cv::IMWRITE_JPEG_QUALITY, kJpegQuality});
+    bytes = EncodeJpeg(image);
   } catch (const cv::Exception& e) {
-    return absl::PermissionDeniedError(absl::StrCat(path, ": cannot write image: ", e.what()));
+    return absl::InternalError(absl::StrCat(path, ": cannot encode image: ", e.what()));
   }
-  if (!ok) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot write image"));
+  std::ofstream out(path, std::ios::binary);
+  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  out.close();
+  if (!out) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot write image"));
   return absl::OkStatus();
 }
 
@@ -219,6 +213,22 @@ absl::Status WriteSyntheticScene(const SynthWorld& world, const SynthOptions& op
     scene.frames.push_back(std::move(rf.frame));
   }
   return WriteScene(scene, dir);
+}
+
+std::vector<uint8_t> EncodeJpeg(const RenderTarget& image) {
+  cv::Mat bgr(image.height, image.width, CV_8UC3);
+  for (int v = 0; v < image.height; ++v) {
+    uint8_t* row = bgr.ptr<uint8_t>(v);
+    for (int u = 0; u < image.width; ++u) {
+      const Rgb& c = image.color[v * image.width + u];
+      row[3 * u] = c.b;
+      row[3 * u + 1] = c.g;
+      row[3 * u + 2] = c.r;
+    }
+  }
+  std::vector<uint8_t> bytes;
+  cv::imencode(".jpg", bgr, bytes, {cv::IMWRITE_JPEG_QUALITY, kJpegQuality});
+  return bytes;
 }
 
 }  // namespace mambabev

@@ -4,6 +4,7 @@
 // frames and identical image bytes.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -36,6 +37,10 @@ struct RenderedFrame {
 // `out` is overwritten; its image buffers are reused.
 void RenderFrame(const SynthWorld& world, const SynthOptions& options, int frame_index,
                  RenderedFrame* out);
+
+// The JPEG bytes (quality 90) the generator writes for a rendered image. Throws cv::Exception
+// only if OpenCV's encoder fails.
+std::vector<uint8_t> EncodeJpeg(const RenderTarget& image);
 
 // Renders every frame of `world` into `dir` (created if needed): JPEG images (quality 90) and
 // scene.json, written last, through WriteScene.

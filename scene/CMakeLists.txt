@@ -13,7 +13,6 @@ add_library(mambabev_scene STATIC
   nuscenes_convert.cpp
   nuscenes_tables.cpp
   scene_io.cpp
-  subcommand_flags.cpp
 )
 target_include_directories(mambabev_scene PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_scene PUBLIC mambabev_base mambabev_rig nlohmann_json::nlohmann_json absl::status absl::statusor

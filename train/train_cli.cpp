@@ -3,79 +3,87 @@
 #include <torch/torch.h>
 
 #include <chrono>
-#include <filesystem>
 #include <cstdint>
-#include <map>
+#include <filesystem>
 #include <optional>
-#include <set>
 
+#include "absl/flags/flag.h"
 #include "absl/strings/match.h"
-#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "base/command_line.h"
 #include "model/core/config_json.h"
+#include "model/core/dtype_name.h"
 #include "train/heldout_evaluation.h"
 #include "train/trainer.h"
 #include "train/training_log.h"
 
+ABSL_FLAG(std::string, scenes, "",
+          "training scenes: scene directories or directories holding them, comma-separated");
+ABSL_FLAG(std::string, out, "", "the run's directory (losses, loss curve, checkpoints, eval.csv)");
+ABSL_FLAG(std::string, preset, "small",
+          "model: a preset (small, tiny, base, each also with -e2e) or a config JSON file");
+ABSL_FLAG(int64_t, steps, mambabev::TrainerOptions{}.steps, "optimisation steps of the whole run");
+ABSL_FLAG(int64_t, batch, mambabev::TrainerOptions{}.batch, "samples per step");
+ABSL_FLAG(double, lr, mambabev::TrainerOptions{}.optimizer.lr, "head learning rate (AdamW)");
+ABSL_FLAG(double, backbone_lr_mult, mambabev::TrainerOptions{}.optimizer.backbone_lr_mult,
+          "the image backbone's learning rate as a multiple of --lr");
+ABSL_FLAG(uint64_t, seed, mambabev::TrainerOptions{}.seed,
+          "seed of the initial weights, the sample order and the augmentations");
+ABSL_FLAG(int64_t, queue_length, mambabev::TrainerOptions{}.queue_length,
+          "frames per training sample: the current one and its history");
+ABSL_FLAG(std::string, queue_frames,
+          std::string(mambabev::QueueChoiceName(mambabev::TrainerOptions{}.queue_choice)),
+          "which history frames a queue holds: drop_one or latest");
+ABSL_FLAG(int64_t, warmup_iters, mambabev::TrainerOptions{}.schedule.warmup_iters,
+          "linear learning-rate warm-up steps (0: none)");
+ABSL_FLAG(int, threads, 0, "LibTorch intra-op threads; 0: LibTorch's default");
+ABSL_FLAG(std::string, autocast, mambabev::DtypeName(mambabev::TrainerOptions{}.autocast),
+          "precision of the forward pass: float32 or bfloat16");
+ABSL_FLAG(int64_t, checkpoint_every, 500, "checkpoint every this many steps (0: only the last)");
+ABSL_FLAG(int64_t, log_every, 10, "a progress line every this many steps when not on a terminal");
+ABSL_FLAG(int64_t, max_skipped_steps, mambabev::TrainerOptions{}.max_skipped_steps,
+          "stop after this many steps skipped for non-finite losses or gradients");
+ABSL_FLAG(std::string, resume, "", "continue the run from this checkpoint directory");
+ABSL_FLAG(std::string, eval_scenes, "",
+          "held-out scenes evaluated along the way and at the end, as --scenes");
+ABSL_FLAG(int64_t, eval_every, 0,
+          "evaluate --eval_scenes before every this many steps (0: only after the last)");
+
 namespace mambabev {
 namespace {
 
+static_assert(kTrainExitBadInput == kExitUsageError);
+
 constexpr char kUsage[] =
-    "usage: mambabev-train --scenes=DIR[,DIR...] --out=DIR [--preset=small|tiny|base[-e2e]|CONFIG.json]\n"
+    "  mambabev-train --scenes=DIR[,DIR...] --out=DIR "
+    "[--preset=small|tiny|base[-e2e]|CONFIG.json]\n"
     "         [--steps=1000] [--batch=1] [--lr=2e-4] [--backbone_lr_mult=0.1] [--seed=0]\n"
-    "         [--queue_length=3] [--queue_frames=drop_one|latest] [--warmup_iters=500] [--threads=0]\n"
-    "         [--checkpoint_every=500] [--log_every=10] [--max_skipped_steps=10] [--resume=CHECKPOINT_DIR]\n"
+    "         [--queue_length=3] [--queue_frames=drop_one|latest] [--warmup_iters=500] "
+    "[--threads=0]\n"
+    "         [--checkpoint_every=500] [--log_every=10] [--max_skipped_steps=10] "
+    "[--resume=CHECKPOINT_DIR]\n"
     "         [--eval_scenes=DIR[,DIR...]] [--eval_every=0] [--autocast=float32|bfloat16]\n"
     "Each --scenes entry is a scene directory or a directory holding scene directories.\n"
     "Writes OUT/losses.csv, OUT/loss_curve.png, OUT/checkpoints/step-NNNNNNNN/, and with\n"
-    "--eval_scenes OUT/eval.csv (held-out mAP, NDS and TP errors every --eval_every steps and at the end).\n"
-    "Ctrl-C (SIGINT) or SIGTERM: checkpoints the current step and exits; a second one kills at once.\n"
-    "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input error,\n"
+    "--eval_scenes OUT/eval.csv (held-out mAP, NDS and TP errors every --eval_every steps and at "
+    "the end).\n"
+    "Ctrl-C (SIGINT) or SIGTERM: checkpoints the current step and exits; a second one kills at "
+    "once.\n"
+    "Exit codes: 0 ok, 1 training stopped (bad data, non-finite losses, I/O), 2 usage or input "
+    "error,\n"
     "3 interrupted (checkpoint written; continue with --resume).\n";
 
-using Flags = std::map<std::string, std::string>;
-
-const std::set<std::string>& AllowedFlags() {
-  static const auto* const kFlags = new std::set<std::string>{
-      "scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed", "queue_length",
-      "queue_frames", "warmup_iters", "threads", "checkpoint_every", "log_every",
-      "max_skipped_steps", "resume", "eval_scenes", "eval_every", "autocast"};
-  return *kFlags;
-}
-
-absl::StatusOr<Flags> ParseFlags(const std::vector<std::string>& args) {
-  Flags flags;
-  for (const std::string& a : args) {
-    const size_t eq = a.find('=');
-    if (a.rfind("--", 0) != 0 || eq == std::string::npos)
-      return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", a, "\""));
-    const std::string key = a.substr(2, eq - 2);
-    if (AllowedFlags().count(key) == 0)
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key));
-    flags[key] = a.substr(eq + 1);
-  }
-  for (const char* required : {"scenes", "out"}) {
-    if (flags[required].empty())
-      return absl::InvalidArgumentError(absl::StrCat("--", required, " is required"));
-  }
-  return flags;
-}
-
-template <typename T>
-absl::Status ParseNumber(const Flags& flags, const std::string& key, T* value) {
-  const auto it = flags.find(key);
-  if (it == flags.end()) return absl::OkStatus();
-  bool ok = false;
-  if constexpr (std::is_floating_point_v<T>) {
-    ok = absl::SimpleAtod(it->second, value);
-  } else {
-    ok = absl::SimpleAtoi(it->second, value);
-  }
-  if (!ok)
-    return absl::InvalidArgumentError(absl::StrCat("--", key, ": \"", it->second, "\" is not a number"));
-  return absl::OkStatus();
+const CommandSpec& Spec() {
+  static const CommandSpec* const kSpec = new CommandSpec{
+      "mambabev-train",
+      kUsage,
+      {"scenes", "out", "preset", "steps", "batch", "lr", "backbone_lr_mult", "seed",
+       "queue_length", "queue_frames", "warmup_iters", "threads", "autocast", "checkpoint_every",
+       "log_every", "max_skipped_steps", "resume", "eval_scenes", "eval_every"},
+      {"scenes", "out"}};
+  return *kSpec;
 }
 
 absl::StatusOr<ModelConfig> ModelFromFlag(const std::string& preset) {
@@ -90,55 +98,49 @@ struct RunFlags {
   TrainerOptions trainer;
   std::string out_dir;
   std::string resume;
-  int threads = 0;
-  int64_t checkpoint_every = 500;
-  int64_t log_every = 10;
+  int threads = 0;               // 0: LibTorch's default
+  int64_t checkpoint_every = 0;  // 0: only the last step
+  int64_t log_every = 0;
   std::vector<std::string> eval_scenes;  // empty: no evaluation
   int64_t eval_every = 0;                // 0: only after the last step
 };
 
-absl::StatusOr<RunFlags> RunFlagsFrom(const Flags& flags) {
+absl::StatusOr<RunFlags> RunFlagsFromCommandLine() {
   RunFlags run;
   TrainerOptions& t = run.trainer;
-  t.scene_paths = absl::StrSplit(flags.at("scenes"), ',', absl::SkipEmpty());
-  run.out_dir = flags.at("out");
-  if (flags.count("resume")) run.resume = flags.at("resume");
-  if (flags.count("eval_scenes"))
-    run.eval_scenes = absl::StrSplit(flags.at("eval_scenes"), ',', absl::SkipEmpty());
-  absl::StatusOr<ModelConfig> model =
-      ModelFromFlag(flags.count("preset") ? flags.at("preset") : "small");
+  t.scene_paths = absl::StrSplit(absl::GetFlag(FLAGS_scenes), ',', absl::SkipEmpty());
+  run.out_dir = absl::GetFlag(FLAGS_out);
+  run.resume = absl::GetFlag(FLAGS_resume);
+  run.eval_scenes = absl::StrSplit(absl::GetFlag(FLAGS_eval_scenes), ',', absl::SkipEmpty());
+  absl::StatusOr<ModelConfig> model = ModelFromFlag(absl::GetFlag(FLAGS_preset));
   if (!model.ok()) return model.status();
   t.model = *model;
-  if (const auto it = flags.find("autocast"); it != flags.end()) {
-    if (it->second == "bfloat16") {
-      t.autocast = torch::kBFloat16;
-    } else if (it->second != "float32") {
-      return absl::InvalidArgumentError(
-          absl::StrCat("--autocast must be float32 or bfloat16; was \"", it->second, "\""));
-    }
+  const std::string autocast = absl::GetFlag(FLAGS_autocast);
+  const std::optional<torch::ScalarType> dtype = DtypeFromName(autocast);
+  if (dtype != torch::kFloat && dtype != torch::kBFloat16) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--autocast must be float32 or bfloat16; was \"", autocast, "\""));
   }
-  if (const auto it = flags.find("queue_frames"); it != flags.end()) {
-    const std::optional<QueueChoice> choice = ParseQueueChoice(it->second);
-    if (!choice) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("--queue_frames must be drop_one or latest; was \"", it->second, "\""));
-    }
-    t.queue_choice = *choice;
+  t.autocast = *dtype;
+  const std::string queue_frames = absl::GetFlag(FLAGS_queue_frames);
+  const std::optional<QueueChoice> choice = ParseQueueChoice(queue_frames);
+  if (!choice) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--queue_frames must be drop_one or latest; was \"", queue_frames, "\""));
   }
-  for (absl::Status s :
-       {ParseNumber(flags, "steps", &t.steps), ParseNumber(flags, "batch", &t.batch),
-        ParseNumber(flags, "lr", &t.optimizer.lr),
-        ParseNumber(flags, "backbone_lr_mult", &t.optimizer.backbone_lr_mult),
-        ParseNumber(flags, "seed", &t.seed),
-        ParseNumber(flags, "queue_length", &t.queue_length),
-        ParseNumber(flags, "warmup_iters", &t.schedule.warmup_iters),
-        ParseNumber(flags, "max_skipped_steps", &t.max_skipped_steps),
-        ParseNumber(flags, "threads", &run.threads),
-        ParseNumber(flags, "checkpoint_every", &run.checkpoint_every),
-        ParseNumber(flags, "log_every", &run.log_every),
-        ParseNumber(flags, "eval_every", &run.eval_every)}) {
-    if (!s.ok()) return s;
-  }
+  t.queue_choice = *choice;
+  t.steps = absl::GetFlag(FLAGS_steps);
+  t.batch = absl::GetFlag(FLAGS_batch);
+  t.optimizer.lr = absl::GetFlag(FLAGS_lr);
+  t.optimizer.backbone_lr_mult = absl::GetFlag(FLAGS_backbone_lr_mult);
+  t.seed = absl::GetFlag(FLAGS_seed);
+  t.queue_length = absl::GetFlag(FLAGS_queue_length);
+  t.schedule.warmup_iters = absl::GetFlag(FLAGS_warmup_iters);
+  t.max_skipped_steps = absl::GetFlag(FLAGS_max_skipped_steps);
+  run.threads = absl::GetFlag(FLAGS_threads);
+  run.checkpoint_every = absl::GetFlag(FLAGS_checkpoint_every);
+  run.log_every = absl::GetFlag(FLAGS_log_every);
+  run.eval_every = absl::GetFlag(FLAGS_eval_every);
   if (run.threads < 0)
     return absl::InvalidArgumentError(absl::StrCat("--threads must be >= 0; was ", run.threads));
   if (run.checkpoint_every < 0 || run.log_every <= 0)
@@ -241,17 +243,13 @@ int Train(Trainer& trainer, const RunFlags& run, LossCsv& csv, Evaluation* evalu
 
 int RunTrainCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err,
                 bool terminal, const std::atomic<bool>* stop_requested) {
-  if (!args.empty() && (args[0] == "--help" || args[0] == "-h" || args[0] == "help")) {
-    out << kUsage;
-    return kTrainExitOk;
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = HandleCommandLine(Spec(), args, out, err, &parsed)) {
+    return *exit_code;
   }
-  absl::StatusOr<RunFlags> run = [&]() -> absl::StatusOr<RunFlags> {
-    absl::StatusOr<Flags> flags = ParseFlags(args);
-    if (!flags.ok()) return flags.status();
-    return RunFlagsFrom(*flags);
-  }();
+  absl::StatusOr<RunFlags> run = RunFlagsFromCommandLine();
   if (!run.ok()) {
-    err << "mambabev-train: " << run.status().message() << "\n" << kUsage;
+    PrintUsageError(Spec(), run.status(), err);
     return kTrainExitBadInput;
   }
   if (run->threads > 0) torch::set_num_threads(run->threads);

@@ -2,36 +2,61 @@
 
 #include <fstream>
 #include <map>
-#include <set>
 
+#include "absl/flags/flag.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "base/command_line.h"
+#include "base/status_macros.h"
+#include "scene/scene_io.h"
 #include "tools/eval/detection_input.h"
 #include "tools/eval/detection_report.h"
 #include "tools/eval/e2e_predictions.h"
 #include "tools/eval/motion_eval.h"
 #include "tools/eval/planning_eval.h"
 #include "tools/eval/velocity_floor.h"
-#include "scene/scene_io.h"
-#include "base/status_macros.h"
-#include "scene/subcommand_flags.h"
+
+ABSL_FLAG(std::string, scenes, "",
+          "the scenes evaluated: scene directories or directories holding them, comma-separated");
+ABSL_FLAG(
+    std::string, pred, "",
+    "the predictions: a nuScenes submission (detection) or E2E predictions (motion, planning)");
+ABSL_FLAG(std::string, json, "", "also write the metrics to this JSON file");
+ABSL_FLAG(std::string, plots, "",
+          "also write one precision-recall PNG per class to this directory");
+ABSL_FLAG(std::string, train, "",
+          "the scenes whose moving boxes give each class's mean speed, as --scenes");
 
 namespace mambabev {
 namespace {
 
-constexpr char kUsage[] =
-    "usage:\n"
+static_assert(kEvalExitBadInput == kExitUsageError);
+
+constexpr char kDetectionUsage[] =
     "  mambabev-eval detection --scenes=DIR[,DIR...] --pred=SUBMISSION.json [--json=OUT]"
-    " [--plots=DIR]\n"
-    "  mambabev-eval motion    --scenes=DIR[,DIR...] --pred=E2E.json [--json=OUT]\n"
-    "  mambabev-eval planning  --scenes=DIR[,DIR...] --pred=E2E.json [--json=OUT]\n"
+    " [--plots=DIR]\n";
+constexpr char kMotionUsage[] =
+    "  mambabev-eval motion    --scenes=DIR[,DIR...] --pred=E2E.json [--json=OUT]\n";
+constexpr char kPlanningUsage[] =
+    "  mambabev-eval planning  --scenes=DIR[,DIR...] --pred=E2E.json [--json=OUT]\n";
+constexpr char kVelocityFloorUsage[] =
     "  mambabev-eval velocity_floor --train=DIR[,DIR...] --scenes=DIR[,DIR...]\n"
     "    The velocity error on --scenes of guessing each box's speed as its class's mean over the\n"
-    "    moving boxes of --train: what one frame's appearance gives (tools/eval/velocity_floor.h).\n"
-    "Each --scenes (and --train) entry is a scene directory or a directory holding scene directories.\n"
+    "    moving boxes of --train: what one frame's appearance gives "
+    "(tools/eval/velocity_floor.h).\n";
+constexpr char kNotes[] =
+    "Each --scenes (and --train) entry is a scene directory or a directory holding scene "
+    "directories.\n"
     "Exit codes: 0 ok, 1 an output could not be written, 2 usage error or invalid input.\n";
+
+// Every command's usage, for `mambabev-eval --help` and a missing or unknown command.
+std::string Usage() {
+  return absl::StrCat("usage:\n", kDetectionUsage, kMotionUsage, kPlanningUsage,
+                      kVelocityFloorUsage, kNotes,
+                      "mambabev-eval <command> --help lists the command's flags.\n");
+}
 
 // An error of the inputs (exit 2) or of writing outputs (exit 1).
 struct CliError {
@@ -39,8 +64,15 @@ struct CliError {
   absl::Status status;
 };
 
-using Flags = SubcommandFlags;
+// The flags the commands read (each takes its own: Command::spec), as one struct.
+struct Flags {
+  std::string scenes, pred, json, plots, train;  // empty: not given
+};
 
+Flags FlagsFromCommandLine() {
+  return {absl::GetFlag(FLAGS_scenes), absl::GetFlag(FLAGS_pred), absl::GetFlag(FLAGS_json),
+          absl::GetFlag(FLAGS_plots), absl::GetFlag(FLAGS_train)};
+}
 
 absl::StatusOr<std::vector<Scene>> LoadScenes(const std::string& scenes_flag) {
   std::vector<std::string> paths = absl::StrSplit(scenes_flag, ',', absl::SkipEmpty());
@@ -107,23 +139,23 @@ absl::Status RequireGroundTruth(const std::vector<Scene>& scenes) {
 CliError RunDetection(const Flags& flags, std::ostream& out, std::ostream& err) {
   const auto bad = [](absl::Status s) { return CliError{kEvalExitBadInput, std::move(s)}; };
   const DetectionConfig config;
-  auto scenes = LoadScenes(flags.at("scenes"));
+  auto scenes = LoadScenes(flags.scenes);
   if (!scenes.ok()) return bad(scenes.status());
-  auto submission = ReadSubmission(flags.at("pred"), config.max_boxes_per_sample);
+  auto submission = ReadSubmission(flags.pred, config.max_boxes_per_sample);
   if (!submission.ok()) return bad(submission.status());
   auto gt = DetectionGroundTruth(*scenes);
   if (!gt.ok()) return bad(gt.status());
-  auto samples = JoinDetections(*std::move(gt), *std::move(submission), flags.at("pred"));
+  auto samples = JoinDetections(*std::move(gt), *std::move(submission), flags.pred);
   if (!samples.ok()) return bad(samples.status());
   WarnDetectionInputs(*samples, err);
   const DetectionMetrics metrics = EvaluateDetection(*std::move(samples), config);
   out << FormatDetectionSummary(metrics);
-  if (flags.count("json")) {
-    const absl::Status s = WriteJson(DetectionMetricsToJson(metrics), flags.at("json"));
+  if (!flags.json.empty()) {
+    const absl::Status s = WriteJson(DetectionMetricsToJson(metrics), flags.json);
     if (!s.ok()) return {kEvalExitFailure, s};
   }
-  if (flags.count("plots")) {
-    const absl::Status s = WritePrPlots(metrics, flags.at("plots"));
+  if (!flags.plots.empty()) {
+    const absl::Status s = WritePrPlots(metrics, flags.plots);
     if (!s.ok()) return {kEvalExitFailure, s};
   }
   return {kEvalExitOk, absl::OkStatus()};
@@ -132,13 +164,11 @@ CliError RunDetection(const Flags& flags, std::ostream& out, std::ostream& err) 
 // Shared loading for motion and planning: scenes with ground truth and one prediction per frame.
 absl::Status LoadE2e(const Flags& flags, const E2eRequirements& required,
                      std::vector<Scene>* scenes, std::vector<E2eSamplePrediction>* preds) {
-  MAMBABEV_ASSIGN_OR_RETURN(*scenes, LoadScenes(flags.at("scenes")));
+  MAMBABEV_ASSIGN_OR_RETURN(*scenes, LoadScenes(flags.scenes));
   MAMBABEV_RETURN_IF_ERROR(RequireGroundTruth(*scenes));
-  MAMBABEV_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(flags.at("pred")));
-  MAMBABEV_ASSIGN_OR_RETURN(E2ePredictions parsed,
-                                  ParseE2ePredictions(doc, flags.at("pred"), required));
-  MAMBABEV_ASSIGN_OR_RETURN(
-      *preds, PredictionsForFrames(*scenes, std::move(parsed), flags.at("pred")));
+  MAMBABEV_ASSIGN_OR_RETURN(Json doc, ParseJsonFile(flags.pred));
+  MAMBABEV_ASSIGN_OR_RETURN(E2ePredictions parsed, ParseE2ePredictions(doc, flags.pred, required));
+  MAMBABEV_ASSIGN_OR_RETURN(*preds, PredictionsForFrames(*scenes, std::move(parsed), flags.pred));
   return absl::OkStatus();
 }
 
@@ -160,8 +190,8 @@ CliError RunMotion(const Flags& flags, std::ostream& out, std::ostream& err) {
     err << "warning: no ground-truth box has a full future; EPA is undefined (null)\n";
   }
   out << FormatMotionSummary(m);
-  if (flags.count("json")) {
-    s = WriteJson(MotionMetricsToJson(m, config), flags.at("json"));
+  if (!flags.json.empty()) {
+    s = WriteJson(MotionMetricsToJson(m, config), flags.json);
     if (!s.ok()) return {kEvalExitFailure, s};
   }
   return {kEvalExitOk, absl::OkStatus()};
@@ -185,20 +215,20 @@ CliError RunPlanning(const Flags& flags, std::ostream& out, std::ostream& err) {
     err << "warning: no sample has a full ground-truth ego future; metrics are undefined (null)\n";
   }
   out << FormatPlanningSummary(m);
-  if (flags.count("json")) {
-    s = WriteJson(PlanningMetricsToJson(m, config), flags.at("json"));
+  if (!flags.json.empty()) {
+    s = WriteJson(PlanningMetricsToJson(m, config), flags.json);
     if (!s.ok()) return {kEvalExitFailure, s};
   }
   return {kEvalExitOk, absl::OkStatus()};
 }
 
-CliError RunVelocityFloor(const Flags& flags, std::ostream& out) {
+CliError RunVelocityFloor(const Flags& flags, std::ostream& out, std::ostream& /*err*/) {
   const auto bad = [](absl::Status s) { return CliError{kEvalExitBadInput, std::move(s)}; };
-  auto train_scenes = LoadScenes(flags.at("train"));
+  auto train_scenes = LoadScenes(flags.train);
   if (!train_scenes.ok()) return bad(train_scenes.status());
   auto train = DetectionGroundTruth(*train_scenes);
   if (!train.ok()) return bad(train.status());
-  auto scenes = LoadScenes(flags.at("scenes"));
+  auto scenes = LoadScenes(flags.scenes);
   if (!scenes.ok()) return bad(scenes.status());
   auto heldout = DetectionGroundTruth(*scenes);
   if (!heldout.ok()) return bad(heldout.status());
@@ -217,34 +247,52 @@ CliError RunVelocityFloor(const Flags& flags, std::ostream& out) {
 
 int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   if (args.empty() || args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
-    (args.empty() ? err : out) << kUsage;
+    (args.empty() ? err : out) << Usage();
     return args.empty() ? kEvalExitBadInput : kEvalExitOk;
   }
-  const std::string& command = args[0];
-  if (command != "detection" && command != "motion" && command != "planning" &&
-      command != "velocity_floor") {
-    err << "error: unknown command \"" << command << "\"\n" << kUsage;
+  struct Command {
+    CommandSpec spec;
+    CliError (*run)(const Flags& flags, std::ostream& out, std::ostream& err);
+  };
+  static const auto* const kCommands = new std::map<std::string, Command>{
+      {"detection",
+       {{"mambabev-eval detection",
+         absl::StrCat(kDetectionUsage, kNotes),
+         {"scenes", "pred", "json", "plots"},
+         {"scenes", "pred"}},
+        &RunDetection}},
+      {"motion",
+       {{"mambabev-eval motion",
+         absl::StrCat(kMotionUsage, kNotes),
+         {"scenes", "pred", "json"},
+         {"scenes", "pred"}},
+        &RunMotion}},
+      {"planning",
+       {{"mambabev-eval planning",
+         absl::StrCat(kPlanningUsage, kNotes),
+         {"scenes", "pred", "json"},
+         {"scenes", "pred"}},
+        &RunPlanning}},
+      {"velocity_floor",
+       {{"mambabev-eval velocity_floor",
+         absl::StrCat(kVelocityFloorUsage, kNotes),
+         {"train", "scenes"},
+         {"train", "scenes"}},
+        &RunVelocityFloor}},
+  };
+  const auto command = kCommands->find(args[0]);
+  if (command == kCommands->end()) {
+    err << "mambabev-eval: unknown command \"" << args[0] << "\"\n" << Usage();
     return kEvalExitBadInput;
   }
-  const bool floor = command == "velocity_floor";
-  std::set<std::string> allowed = {"scenes"};
-  if (floor) {
-    allowed.insert("train");
-  } else {
-    allowed.insert({"pred", "json"});
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = HandleCommandLine(
+          command->second.spec, {args.begin() + 1, args.end()}, out, err, &parsed)) {
+    return *exit_code;
   }
-  if (command == "detection") allowed.insert("plots");
-  const absl::StatusOr<Flags> flags =
-      ParseSubcommandFlags(args, allowed, {"scenes", floor ? "train" : "pred"});
-  if (!flags.ok()) {
-    err << "error: " << flags.status().message() << "\n" << kUsage;
-    return kEvalExitBadInput;
-  }
-  const CliError result = command == "detection" ? RunDetection(*flags, out, err)
-                          : command == "motion"  ? RunMotion(*flags, out, err)
-                          : floor                ? RunVelocityFloor(*flags, out)
-                                                 : RunPlanning(*flags, out, err);
-  if (!result.status.ok()) err << "error: " << result.status.message() << "\n";
+  const CliError result = command->second.run(FlagsFromCommandLine(), out, err);
+  if (!result.status.ok())
+    err << "mambabev-eval " << args[0] << ": " << result.status.message() << "\n";
   return result.exit_code;
 }
 

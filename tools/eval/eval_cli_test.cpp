@@ -248,6 +248,19 @@ TEST_F(EvalCliTest, VelocityFloorCountsTheEvaluatedBoxesAndNeedsTrain) {
   EXPECT_EQ(Run("velocity_floor " + Scenes()), 2);
   EXPECT_NE(err_.find("--train"), std::string::npos) << err_;
   EXPECT_EQ(Run("velocity_floor --train=x " + Scenes() + " --pred=y.json"), 2);
+  EXPECT_NE(err_.find("mambabev-eval velocity_floor: unknown flag --pred"), std::string::npos)
+      << err_;
+}
+
+TEST_F(EvalCliTest, EachCommandTakesItsOwnFlagsOnce) {
+  const std::string pred = "--pred=" + Write("e2e.json", PerfectE2e());
+  EXPECT_EQ(Run("motion " + Scenes() + " " + pred + " --plots=" + (root_ / "plots").string()), 2);
+  EXPECT_NE(err_.find("mambabev-eval motion: unknown flag --plots"), std::string::npos) << err_;
+  EXPECT_EQ(Run("planning " + Scenes() + " " + Scenes() + " " + pred), 2);
+  EXPECT_NE(err_.find("mambabev-eval planning: --scenes given twice"), std::string::npos) << err_;
+  EXPECT_EQ(Run("planning --help"), 0);
+  EXPECT_NE(out_.find("\n  --pred: "), std::string::npos) << out_;
+  EXPECT_EQ(out_.find("--plots"), std::string::npos) << out_;
 }
 
 TEST(EvalCliInProcessTest, HelpAndUsage) {

@@ -2,14 +2,19 @@
 
 #include <utility>
 
+#include "absl/flags/flag.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "base/command_line.h"
 #include "scene/nuscenes_convert.h"
-#include "base/status_macros.h"
-#include "scene/subcommand_flags.h"
 #include "tools/scene_cli/exit_codes.h"
+#include "tools/scene_cli/scene_flags.h"
+
+ABSL_FLAG(std::string, dataroot, "",
+          "the release's directory (VERSION/*.json tables, samples/CAM_*/ images)");
+ABSL_FLAG(std::string, version, "", "the release's version, e.g. v1.0-mini or v1.0-trainval");
 
 namespace mambabev {
 
@@ -22,6 +27,14 @@ constexpr char kUsage[] =
     "    truth as the devkit derives it. Images are hard-linked (copied across file systems).\n"
     "    --scenes: comma-separated scene names (default: every scene of the release).\n";
 
+const CommandSpec& Spec() {
+  static const CommandSpec* const kSpec = new CommandSpec{"mambabev-scene nuscenes",
+                                                          kUsage,
+                                                          {"dataroot", "version", "out", "scenes"},
+                                                          {"dataroot", "version", "out"}};
+  return *kSpec;
+}
+
 struct NuScenesRequest {
   std::string dataroot;
   std::string version;
@@ -29,21 +42,19 @@ struct NuScenesRequest {
   std::vector<std::string> scenes;  // empty: all
 };
 
-absl::StatusOr<NuScenesRequest> ParseRequest(const std::vector<std::string>& args) {
-  MAMBABEV_ASSIGN_OR_RETURN(
-      SubcommandFlags flags,
-      ParseSubcommandFlags(args, {"dataroot", "version", "out", "scenes"},
-                           {"dataroot", "version", "out"}));
+// The request from the parsed flags.
+absl::StatusOr<NuScenesRequest> RequestFromFlags(const ParsedCommandLine& parsed) {
   NuScenesRequest r;
-  r.dataroot = flags["dataroot"];
-  r.version = flags["version"];
-  r.out_dir = flags["out"];
-  if (flags.count("scenes")) {
-    r.scenes = absl::StrSplit(flags["scenes"], ',');
+  r.dataroot = absl::GetFlag(FLAGS_dataroot);
+  r.version = absl::GetFlag(FLAGS_version);
+  r.out_dir = absl::GetFlag(FLAGS_out);
+  if (parsed.given.count("scenes")) {
+    const std::string scenes = absl::GetFlag(FLAGS_scenes);
+    r.scenes = absl::StrSplit(scenes, ',');
     for (const std::string& name : r.scenes) {
       if (name.empty()) {
         return absl::InvalidArgumentError(
-            absl::StrCat("--scenes: empty scene name in \"", flags["scenes"], "\""));
+            absl::StrCat("--scenes: empty scene name in \"", scenes, "\""));
       }
     }
   }
@@ -66,9 +77,14 @@ std::pair<size_t, size_t> CountLabels(const Scene& scene) {
 const char* NuScenesUsage() { return kUsage; }
 
 int RunNuScenesCommand(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  const absl::StatusOr<NuScenesRequest> request = ParseRequest(args);
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code =
+          HandleCommandLine(Spec(), {args.begin() + 1, args.end()}, out, err, &parsed)) {
+    return *exit_code;
+  }
+  const absl::StatusOr<NuScenesRequest> request = RequestFromFlags(parsed);
   if (!request.ok()) {
-    err << "mambabev-scene nuscenes: " << request.status().message() << "\nusage:\n" << kUsage;
+    PrintUsageError(Spec(), request.status(), err);
     return kSceneExitBadInput;
   }
   const absl::StatusOr<NuScenesTables> tables =

@@ -1,5 +1,6 @@
 #include "tools/scene_cli/scene_cli.h"
 
+#include "base/command_line.h"
 #include "tools/scene_cli/exit_codes.h"
 #include "tools/scene_cli/nuscenes_cli.h"
 #include "tools/synth/synth_cli.h"
@@ -7,6 +8,8 @@
 namespace mambabev {
 
 namespace {
+
+static_assert(kSceneExitBadInput == kExitUsageError);
 
 struct Subcommand {
   const char* name;
@@ -23,6 +26,7 @@ constexpr Subcommand kSubcommands[] = {
 void PrintUsage(std::ostream& os) {
   os << "usage: mambabev-scene <subcommand> --flag=value ...\n";
   for (const Subcommand& s : kSubcommands) os << s.usage();
+  os << "mambabev-scene <subcommand> --help lists the subcommand's flags.\n";
   os << "Exit codes: 0 ok, 1 an output could not be written, 2 usage error or invalid input.\n";
 }
 

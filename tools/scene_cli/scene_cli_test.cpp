@@ -61,7 +61,9 @@ TEST(SceneCliTest, SynthFlagErrorsNameTheFlag) {
        "--objects: 900 is out of range (expected 0..500)"},
       {{"synth", out, "--frames=2", "--seed=1", "--scenes=0"},
        "--scenes: 0 is out of range (expected 1..1000)"},
-      {{"synth", out, "--frames=2", "--seed=1", "--colour=red"}, "unknown flag --colour for synth"},
+      {{"synth", out, "--frames=2", "--seed=1", "--colour=red"}, "unknown flag --colour"},
+      // nuscenes's flag: every subcommand takes its own flags only.
+      {{"synth", out, "--frames=2", "--seed=1", "--dataroot=x"}, "unknown flag --dataroot"},
       {{"synth", out, "--frames=2", "--frames=3", "--seed=1"}, "--frames given twice"},
       {{"synth", out, "frames=2", "--seed=1"}, "expected --flag=value, got \"frames=2\""},
   };
@@ -72,6 +74,17 @@ TEST(SceneCliTest, SynthFlagErrorsNameTheFlag) {
     EXPECT_NE(r.err.find("usage:"), std::string::npos);
   }
   EXPECT_FALSE(fs::exists(TempDir("never")));
+}
+
+TEST(SceneCliTest, SubcommandHelpListsItsFlagsOnly) {
+  const Result r = RunCli({"synth", "--help"});
+  EXPECT_EQ(r.code, kSceneExitOk);
+  EXPECT_EQ(r.out.rfind("usage:\n  mambabev-scene synth --out=DIR", 0), 0u) << r.out;
+  EXPECT_NE(r.out.find("\n  --frames: keyframes per scene, 1..2000 (required)\n"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("\n  --hz: keyframes per second (default 2)\n"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("--dataroot"), std::string::npos) << r.out;
 }
 
 TEST(SceneCliTest, SynthWritesOneSceneOrSeveral) {

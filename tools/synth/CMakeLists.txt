@@ -16,7 +16,8 @@ add_library(mambabev_synth STATIC
   synth_world.cpp
 )
 target_link_libraries(mambabev_synth PUBLIC mambabev_scene absl::status absl::statusor
-                      absl::strings PRIVATE mambabev_rig opencv_core opencv_imgcodecs)
+                      absl::strings PRIVATE mambabev_command_line mambabev_scene_flags mambabev_rig
+                      opencv_core opencv_imgcodecs)
 target_include_directories(mambabev_synth PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_synth PRIVATE ${MAMBABEV_WARNINGS})
 
@@ -30,6 +31,5 @@ endforeach()
 
 # Per-frame timing of generation, rendering and JPEG encoding (docs/synthetic_scenes.md).
 add_executable(mambabev-synth-bench synth_bench.cpp)
-target_link_libraries(mambabev-synth-bench PRIVATE mambabev_synth opencv_core opencv_imgcodecs)
-target_include_directories(mambabev-synth-bench PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(mambabev-synth-bench PRIVATE mambabev_synth)
 target_compile_options(mambabev-synth-bench PRIVATE ${MAMBABEV_WARNINGS})

@@ -2,16 +2,25 @@
 
 #include <chrono>
 #include <filesystem>
-#include <map>
 
+#include "absl/flags/flag.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "base/status_macros.h"
-#include "scene/subcommand_flags.h"
+#include "base/command_line.h"
 #include "tools/scene_cli/exit_codes.h"
+#include "tools/scene_cli/scene_flags.h"
 #include "tools/synth/synth_scene.h"
+
+ABSL_FLAG(int, frames, mambabev::SynthOptions{}.frames, "keyframes per scene, 1..2000");
+ABSL_FLAG(uint64_t, seed, mambabev::SynthOptions{}.seed,
+          "the world's seed: the same seed gives the same scenes");
+ABSL_FLAG(double, hz, mambabev::SynthOptions{}.hz, "keyframes per second");
+ABSL_FLAG(int, width, mambabev::SynthOptions{}.width, "image width, 16..4096 (with --height)");
+ABSL_FLAG(int, height, mambabev::SynthOptions{}.height, "image height, 16..4096 (with --width)");
+ABSL_FLAG(int, objects, mambabev::SynthOptions{}.objects,
+          "about how many objects are within 51.2 m of the ego at a time, 0..500");
 
 namespace mambabev {
 
@@ -24,6 +33,15 @@ constexpr char kUsage[] =
     "    DIR is the scene; with --scenes=K it receives K scenes synth-S-000 .. synth-S-<K-1>.\n"
     "    --objects: about how many objects are within 51.2 m of the ego at a time.\n";
 
+const CommandSpec& Spec() {
+  static const CommandSpec* const kSpec =
+      new CommandSpec{"mambabev-scene synth",
+                      kUsage,
+                      {"out", "frames", "seed", "scenes", "hz", "width", "height", "objects"},
+                      {"out", "frames", "seed"}};
+  return *kSpec;
+}
+
 constexpr int kMaxScenes = 1000;
 
 struct SynthRequest {
@@ -32,52 +50,29 @@ struct SynthRequest {
   int scenes = 0;  // 0: one scene written to out_dir itself
 };
 
-absl::StatusOr<std::map<std::string, std::string>> ParseFlags(
-    const std::vector<std::string>& args) {
-  MAMBABEV_ASSIGN_OR_RETURN(
-      SubcommandFlags flags,
-      ParseSubcommandFlags(
-          args, {"out", "frames", "seed", "scenes", "hz", "width", "height", "objects"},
-          {"out", "frames", "seed"}));
-  if (flags.count("width") != flags.count("height")) {
+// The request from the parsed flags.
+absl::StatusOr<SynthRequest> RequestFromFlags(const ParsedCommandLine& parsed) {
+  if (parsed.given.count("width") != parsed.given.count("height")) {
     return absl::InvalidArgumentError("--width and --height must be given together");
   }
-  return flags;
-}
-
-template <typename T>
-absl::Status ParseNumber(const std::map<std::string, std::string>& flags, const std::string& key,
-                         const char* what, T* value) {
-  const auto it = flags.find(key);
-  if (it == flags.end()) return absl::OkStatus();
-  bool ok = false;
-  if constexpr (std::is_same_v<T, double>) {
-    ok = absl::SimpleAtod(it->second, value);
-  } else {
-    ok = absl::SimpleAtoi(it->second, value);
-  }
-  if (!ok) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--", key, ": expected ", what, ", got \"", it->second, "\""));
-  }
-  return absl::OkStatus();
-}
-
-absl::StatusOr<SynthRequest> ParseRequest(const std::vector<std::string>& args) {
-  MAMBABEV_ASSIGN_OR_RETURN(auto flags, ParseFlags(args));
   SynthRequest r;
-  r.out_dir = flags["out"];
+  r.out_dir = absl::GetFlag(FLAGS_out);
   SynthOptions& o = r.options;
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "frames", "an integer", &o.frames));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "seed", "an unsigned 64-bit integer", &o.seed));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "scenes", "an integer", &r.scenes));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "hz", "a number", &o.hz));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "width", "an integer", &o.width));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "height", "an integer", &o.height));
-  MAMBABEV_RETURN_IF_ERROR(ParseNumber(flags, "objects", "an integer", &o.objects));
-  if (flags.count("scenes") && (r.scenes < 1 || r.scenes > kMaxScenes)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--scenes: ", r.scenes, " is out of range (expected 1..", kMaxScenes, ")"));
+  o.frames = absl::GetFlag(FLAGS_frames);
+  o.seed = absl::GetFlag(FLAGS_seed);
+  o.hz = absl::GetFlag(FLAGS_hz);
+  o.width = absl::GetFlag(FLAGS_width);
+  o.height = absl::GetFlag(FLAGS_height);
+  o.objects = absl::GetFlag(FLAGS_objects);
+  if (parsed.given.count("scenes")) {
+    const std::string scenes = absl::GetFlag(FLAGS_scenes);
+    if (!absl::SimpleAtoi(scenes, &r.scenes)) {
+      return InvalidFlagValue("scenes", "an integer", scenes);
+    }
+    if (r.scenes < 1 || r.scenes > kMaxScenes) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--scenes: ", r.scenes, " is out of range (expected 1..", kMaxScenes, ")"));
+    }
   }
   const absl::Status valid = ValidateSynthOptions(o);
   if (!valid.ok()) return absl::InvalidArgumentError(absl::StrCat("--", valid.message()));
@@ -89,9 +84,14 @@ absl::StatusOr<SynthRequest> ParseRequest(const std::vector<std::string>& args) 
 const char* SynthUsage() { return kUsage; }
 
 int RunSynthCommand(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  const absl::StatusOr<SynthRequest> request = ParseRequest(args);
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code =
+          HandleCommandLine(Spec(), {args.begin() + 1, args.end()}, out, err, &parsed)) {
+    return *exit_code;
+  }
+  const absl::StatusOr<SynthRequest> request = RequestFromFlags(parsed);
   if (!request.ok()) {
-    err << "mambabev-scene synth: " << request.status().message() << "\nusage:\n" << kUsage;
+    PrintUsageError(Spec(), request.status(), err);
     return kSceneExitBadInput;
   }
   const int count = request->scenes == 0 ? 1 : request->scenes;

@@ -16,8 +16,8 @@ target_link_libraries(mambabev_client PUBLIC mambabev_proto gRPC::grpc++ absl::s
 target_compile_options(mambabev_client PRIVATE ${MAMBABEV_WARNINGS})
 
 add_executable(mambabev-client client_main.cpp)
-target_link_libraries(mambabev-client PRIVATE mambabev_client mambabev_client_apps absl::flags
-                      absl::flags_parse absl::flags_usage)
+target_link_libraries(mambabev-client PRIVATE mambabev_client mambabev_client_apps
+                      mambabev_command_line)
 target_compile_options(mambabev-client PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_client ${CMAKE_CURRENT_SOURCE_DIR})

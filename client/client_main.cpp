@@ -11,16 +11,16 @@
 // `detect` sends a synthetic frame built from the server's model info (synthetic_frame.h).
 // `stream` sends a scene directory on one StreamScene call, prints a line per frame and writes
 // results, a nuScenes submission and pictures under --out (client/apps/stream_command.h).
+#include <google/protobuf/util/json_util.h>
+
 #include <cstdio>
 #include <iostream>
 #include <string>
 #include <vector>
 
-#include <google/protobuf/util/json_util.h>
-
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
+#include "base/command_line.h"
 #include "client/apps/connection_flags.h"
 #include "client/apps/stream_command.h"
 #include "client/mambabev_client.h"
@@ -53,7 +53,36 @@ namespace mambabev::client {
 namespace {
 
 constexpr char kUsage[] =
-    "usage: mambabev-client info|sessions|detect|stream --server=HOST:PORT [flags]; see --help";
+    "  mambabev-client info     --server=HOST:PORT\n"
+    "  mambabev-client sessions --server=HOST:PORT [--session=ID [--end]]\n"
+    "  mambabev-client detect   --server=HOST:PORT --session=ID [--timestamp_us=T] [--start]\n"
+    "                           [--score_threshold=S] [--max_detections=K] [--global]\n"
+    "  mambabev-client stream   --server=HOST:PORT --scene=DIR --out=DIR [--session=ID] [--video]\n"
+    "                           [--score_threshold=S] [--max_detections=K] [--forecasts] [--plan]\n"
+    "                           [--realtime]\n"
+    "    The MambaBEV service's calls, printing JSON; each command takes the connection flags\n"
+    "    (--server, --timeout_ms, --tls*, --token_file, --tenant) and --attempts.\n";
+
+// The command's spec: the connection flags, --attempts and its own.
+CommandSpec Spec(const std::string& command) {
+  CommandSpec spec{absl::StrCat("mambabev-client ", command), kUsage, ConnectionFlagNames(), {}};
+  spec.flags.push_back("attempts");
+  const std::vector<std::string> own =
+      command == "sessions" ? std::vector<std::string>{"session", "end"}
+      : command == "detect"
+          ? std::vector<std::string>{"session",         "timestamp_us",   "start",
+                                     "score_threshold", "max_detections", "global"}
+      : command == "stream" ? std::vector<std::string>{"scene",           "out",
+                                                       "session",         "video",
+                                                       "score_threshold", "max_detections",
+                                                       "forecasts",       "plan",
+                                                       "realtime"}
+                            : std::vector<std::string>{};
+  spec.flags.insert(spec.flags.end(), own.begin(), own.end());
+  if (command == "detect") spec.required = {"session"};
+  if (command == "stream") spec.required = {"scene", "out"};
+  return spec;
+}
 
 int PrintJson(const google::protobuf::Message& message) {
   google::protobuf::util::JsonPrintOptions options;
@@ -77,10 +106,6 @@ int PrintOrFail(const absl::StatusOr<T>& response) {
 
 int Detect(MambaBevClient& client) {
   const std::string session = absl::GetFlag(FLAGS_session);
-  if (session.empty()) {
-    std::fprintf(stderr, "mambabev-client: detect needs --session\n");
-    return 2;
-  }
   absl::StatusOr<v1::ModelInfo> model = client.GetModelInfo();
   if (!model.ok()) return PrintOrFail(model);
   SyntheticFrameOptions synthetic;
@@ -105,10 +130,6 @@ int Stream(MambaBevClient& client) {
   StreamCommandOptions options;
   options.scene_dir = absl::GetFlag(FLAGS_scene);
   options.out_dir = absl::GetFlag(FLAGS_out);
-  if (options.scene_dir.empty() || options.out_dir.empty()) {
-    std::fprintf(stderr, "mambabev-client: stream needs --scene and --out\n");
-    return 2;
-  }
   options.session_id = absl::GetFlag(FLAGS_session);
   options.video = absl::GetFlag(FLAGS_video);
   options.score_threshold = absl::GetFlag(FLAGS_score_threshold);
@@ -119,10 +140,23 @@ int Stream(MambaBevClient& client) {
   return RunStreamCommand(&client, options, std::cout, std::cerr);
 }
 
-int Run(const std::vector<char*>& args) {
-  if (args.size() != 2) {
-    std::fprintf(stderr, "%s\n", kUsage);
-    return 2;
+int Run(const std::vector<std::string>& args) {
+  const std::string command = args.empty() ? "" : args[0];
+  if (command != "info" && command != "sessions" && command != "detect" && command != "stream") {
+    if (command == "--help" || command == "-h" || command == "help") {
+      std::cout << "usage:\n" << kUsage << "mambabev-client <command> --help lists its flags.\n";
+      return 0;
+    }
+    std::cerr << "mambabev-client: "
+              << (command.empty() ? "no command" : "unknown command \"" + command + "\"")
+              << "\nusage:\n"
+              << kUsage;
+    return kExitUsageError;
+  }
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = HandleCommandLine(
+          Spec(command), {args.begin() + 1, args.end()}, std::cout, std::cerr, &parsed)) {
+    return *exit_code;
   }
   absl::StatusOr<ClientOptions> connection = ClientOptionsFromFlags();
   if (!connection.ok()) {
@@ -136,20 +170,13 @@ int Run(const std::vector<char*>& args) {
     std::fprintf(stderr, "mambabev-client: %s\n", client.status().ToString().c_str());
     return 2;
   }
-  const std::string command = args[1];
   if (command == "info") return PrintOrFail((*client)->GetModelInfo());
   if (command == "sessions") return Sessions(**client);
   if (command == "detect") return Detect(**client);
-  if (command == "stream") return Stream(**client);
-  std::fprintf(stderr, "mambabev-client: unknown command \"%s\"\n%s\n", command.c_str(), kUsage);
-  return 2;
+  return Stream(**client);
 }
 
 }  // namespace
 }  // namespace mambabev::client
 
-int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
-      "mambabev-client info|sessions|detect|stream --server=HOST:PORT: MambaBEV calls");
-  return mambabev::client::Run(absl::ParseCommandLine(argc, argv));
-}
+int main(int argc, char** argv) { return mambabev::client::Run(mambabev::Arguments(argc, argv)); }

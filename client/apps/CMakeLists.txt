@@ -12,8 +12,7 @@ target_link_libraries(mambabev_client_apps PUBLIC mambabev_client_scene mambabev
 target_compile_options(mambabev_client_apps PRIVATE ${MAMBABEV_WARNINGS})
 
 add_executable(mambabev-loadgen loadgen_main.cpp)
-target_link_libraries(mambabev-loadgen PRIVATE mambabev_client_apps absl::flags absl::flags_parse
-                      absl::flags_usage)
+target_link_libraries(mambabev-loadgen PRIVATE mambabev_client_apps mambabev_command_line)
 target_compile_options(mambabev-loadgen PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_client_apps ${CMAKE_CURRENT_SOURCE_DIR})

@@ -37,4 +37,11 @@ absl::StatusOr<ClientOptions> ClientOptionsFromFlags() {
   return options;
 }
 
+const std::vector<std::string>& ConnectionFlagNames() {
+  static const auto* const kNames =
+      new std::vector<std::string>{"server",        "timeout_ms",   "tls",        "tls_ca_file",
+                                   "tls_cert_file", "tls_key_file", "token_file", "tenant"};
+  return *kNames;
+}
+
 }  // namespace mambabev::client

@@ -8,14 +8,14 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <iostream>
 #include <string>
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_split.h"
+#include "base/command_line.h"
 #include "client/apps/connection_flags.h"
 #include "client/apps/loadgen.h"
 
@@ -31,6 +31,24 @@ ABSL_FLAG(float, score_threshold, 0.0f, "frame option score_threshold");
 
 namespace mambabev::client {
 namespace {
+
+constexpr char kUsage[] =
+    "  mambabev-loadgen --server=HOST:PORT --sessions=N --frames=M [--scene=DIR] [--fps=F]\n"
+    "                   [--duration_s=T] [--sweep=1,2,4,8] [--json] [TLS / token flags]\n"
+    "    Concurrent StreamScene sessions against a server: a report per run (per sweep point).\n"
+    "    Exit codes: 0 every frame got an OK result, 1 some did not, 2 bad flags or setup.\n";
+
+const CommandSpec& Spec() {
+  static const CommandSpec* const kSpec = [] {
+    auto* spec = new CommandSpec{"mambabev-loadgen", kUsage, ConnectionFlagNames(), {}};
+    for (const char* name :
+         {"sessions", "frames", "scene", "fps", "duration_s", "sweep", "json", "score_threshold"}) {
+      spec->flags.push_back(name);
+    }
+    return spec;
+  }();
+  return *kSpec;
+}
 
 int Run() {
   absl::StatusOr<ClientOptions> connection = ClientOptionsFromFlags();
@@ -110,12 +128,11 @@ int Run() {
 }  // namespace mambabev::client
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
-      "mambabev-loadgen --server=HOST:PORT --sessions=N --frames=M: concurrent StreamScene load");
-  const std::vector<char*> args = absl::ParseCommandLine(argc, argv);
-  if (args.size() != 1) {
-    std::fprintf(stderr, "mambabev-loadgen: unexpected argument \"%s\"\n", args[1]);
-    return 2;
+  mambabev::ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code =
+          mambabev::HandleCommandLine(mambabev::client::Spec(), mambabev::Arguments(argc, argv),
+                                      std::cout, std::cerr, &parsed)) {
+    return *exit_code;
   }
   return mambabev::client::Run();
 }

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # mambabev-bench's device and dtype flags on a CPU-only machine: a reduced-precision forward
 # runs and says so in its record; CUDA and float16 (CUDA only) are refused with exit 2 and a
-# message naming the problem; an unknown dtype is a usage error.
+# message naming the problem; an unknown dtype, an unknown flag and a repeated one are usage
+# errors; --help lists the flags.
 #   bench_cli_test.sh PATH_TO_MAMBABEV_BENCH
 set -uo pipefail
 bench=$1
@@ -22,5 +23,18 @@ grep -q "float16 needs --device=cuda" <<<"$err" || fail "--dtype=float16 message
 
 err=$("$bench" --dtype=float64 2>&1 >/dev/null); rc=$?
 [ "$rc" = 2 ] || fail "--dtype=float64 exited $rc"
-grep -q "unknown or malformed argument '--dtype=float64'" <<<"$err" || fail "--dtype=float64 message: $err"
+grep -q 'mambabev-bench: --dtype: expected float32, float16 or bfloat16, got "float64"' <<<"$err" ||
+  fail "--dtype=float64 message: $err"
+
+err=$("$bench" --threads=2 --threads=3 2>&1 >/dev/null); rc=$?
+[ "$rc" = 2 ] || fail "a repeated --threads exited $rc"
+grep -q "mambabev-bench: --threads given twice" <<<"$err" || fail "repeated flag message: $err"
+
+err=$("$bench" --colour=red 2>&1 >/dev/null); rc=$?
+[ "$rc" = 2 ] || fail "--colour exited $rc"
+grep -q "mambabev-bench: unknown flag --colour" <<<"$err" || fail "unknown flag message: $err"
+
+out=$("$bench" --help) || fail "--help exited $?"
+grep -q '^usage:$' <<<"$out" && grep -q '^  --dtype: .* (default float32)$' <<<"$out" ||
+  fail "--help: $out"
 echo "mambabev-bench flags: ok"

@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "model/core/dtype_name.h"
+
 namespace mambabev::bench {
 
 struct BenchContext {
@@ -30,9 +32,7 @@ struct BenchContext {
     if (device.is_cuda()) torch::cuda::synchronize(device.index());
   }
   // The dtype as the records name it.
-  std::string dtype_name() const {
-    return dtype == torch::kHalf ? "float16" : dtype == torch::kBFloat16 ? "bfloat16" : "float32";
-  }
+  std::string dtype_name() const { return DtypeName(dtype); }
 };
 
 // Runs fn once to warm up, then `repeats` times; returns the median in milliseconds.

@@ -62,6 +62,20 @@ void PrintScanRecord(const BenchContext& ctx, int64_t length, double sequential_
       .Print();
 }
 
+// The fused scan against the chunked SSD at one length: their times, the fused scan's speedup
+// and their outputs' difference, named `diff_key`.
+void PrintPathsRecord(const char* bench, int64_t length, const Mamba2Config& c, double fused_ms,
+                      double chunked_ms, const char* diff_key, double diff) {
+  Record(bench)
+      .Add("L", length)
+      .Add("chunk_size", c.chunk_size)
+      .Add("fused_ms", fused_ms)
+      .Add("chunked_ms", chunked_ms)
+      .Add("fused_speedup", chunked_ms / fused_ms)
+      .Add(diff_key, diff)
+      .Print();
+}
+
 void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
   const ScanInputs in = MakeScanInputs(length, c).To(ctx.device);
   torch::Tensor seq, fused, chunked;
@@ -80,14 +94,8 @@ void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
       MedianMs([&] { fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
                ctx.repeats);
   PrintScanRecord(ctx, length, seq_ms, {"fused", fused_ms, MaxAbsDiff(fused, seq)});
-  Record("mamba2_scan_paths")
-      .Add("L", length)
-      .Add("chunk_size", c.chunk_size)
-      .Add("fused_ms", fused_ms)
-      .Add("chunked_ms", chunked_ms)
-      .Add("fused_speedup", chunked_ms / fused_ms)
-      .Add("chunked_max_abs_diff", MaxAbsDiff(chunked, seq))
-      .Print();
+  PrintPathsRecord("mamba2_scan_paths", length, c, fused_ms, chunked_ms, "chunked_max_abs_diff",
+                   MaxAbsDiff(chunked, seq));
 }
 
 // One training step of the scan on a CPU: forward and backward of sum(y * w) with every input
@@ -106,14 +114,8 @@ void BenchScanTraining(const BenchContext& ctx, int64_t length, const Mamba2Conf
   torch::Tensor dx_chunked, dx_fused;
   const double chunked_ms = MedianMs([&] { dx_chunked = step(false); }, ctx.repeats);
   const double fused_ms = MedianMs([&] { dx_fused = step(true); }, ctx.repeats);
-  Record("mamba2_scan_training")
-      .Add("L", length)
-      .Add("chunk_size", c.chunk_size)
-      .Add("chunked_ms", chunked_ms)
-      .Add("fused_ms", fused_ms)
-      .Add("fused_speedup", chunked_ms / fused_ms)
-      .Add("dx_max_abs_diff", MaxAbsDiff(dx_fused, dx_chunked))
-      .Print();
+  PrintPathsRecord("mamba2_scan_training", length, c, fused_ms, chunked_ms, "dx_max_abs_diff",
+                   MaxAbsDiff(dx_fused, dx_chunked));
 }
 
 void BenchBlock(const BenchContext& ctx, int64_t length, ScanPath path, const char* scan_name) {

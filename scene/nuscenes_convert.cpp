@@ -9,8 +9,8 @@
 
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include "scene/scene_io.h"
 #include "base/status_macros.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {
@@ -128,7 +128,7 @@ absl::StatusOr<std::string> AttributeName(const NuScenesTables& t, const NuScene
                      " attributes; the devkit's ground truth allows at most one"));
   }
   MAMBABEV_ASSIGN_OR_RETURN(const NuScenesNamedRow* attribute,
-                                  t.attribute.Get(a.attribute_tokens[0], referrer));
+                            t.attribute.Get(a.attribute_tokens[0], referrer));
   if (!IsKnownAttribute(attribute->name)) {
     return absl::InvalidArgumentError(
         absl::StrCat(NuScenesReferrer(t.attribute, attribute->token, "name"),
@@ -196,17 +196,16 @@ absl::StatusOr<Frame> ConvertSample(const NuScenesTables& t, const std::string& 
                                     Pose* lidar_to_global, std::vector<SceneImage>* images) {
   MAMBABEV_ASSIGN_OR_RETURN(const auto keyframes, KeyframesOf(t, sample));
   MAMBABEV_ASSIGN_OR_RETURN(const Keyframe lidar,
-                                  RequireChannel(t, sample, keyframes, kNuScenesReferenceChannel));
+                            RequireChannel(t, sample, keyframes, kNuScenesReferenceChannel));
   Frame f;
   f.sample_token = sample.token;
   f.timestamp_us = sample.timestamp_us;
   f.ego_pose = lidar.ego->ego_to_global;
   *lidar_to_global = Compose(f.ego_pose, lidar.calibration->sensor_to_ego);
   for (const std::string& channel : NuScenesCameraChannels()) {
-    MAMBABEV_ASSIGN_OR_RETURN(const Keyframe k,
-                                    RequireChannel(t, sample, keyframes, channel));
-    MAMBABEV_ASSIGN_OR_RETURN(
-        CameraFrame camera, MakeCamera(t, dataroot, channel, k, f.ego_pose, frame_index, images));
+    MAMBABEV_ASSIGN_OR_RETURN(const Keyframe k, RequireChannel(t, sample, keyframes, channel));
+    MAMBABEV_ASSIGN_OR_RETURN(CameraFrame camera,
+                              MakeCamera(t, dataroot, channel, k, f.ego_pose, frame_index, images));
     f.cameras.push_back(std::move(camera));
   }
   if (labelled) {
@@ -323,9 +322,9 @@ absl::StatusOr<ConvertedScene> ConvertScene(const NuScenesTables& t, const std::
   out.scene.cameras = NuScenesCameraChannels();
   std::vector<Pose> lidar_to_global(samples.size());
   for (size_t i = 0; i < samples.size(); ++i) {
-    MAMBABEV_ASSIGN_OR_RETURN(
-        Frame frame, ConvertSample(t, dataroot, *samples[i], static_cast<int>(i), labelled,
-                                   &lidar_to_global[i], &out.images));
+    MAMBABEV_ASSIGN_OR_RETURN(Frame frame,
+                              ConvertSample(t, dataroot, *samples[i], static_cast<int>(i), labelled,
+                                            &lidar_to_global[i], &out.images));
     out.scene.frames.push_back(std::move(frame));
   }
   FillCanFromPoses(&out.scene.frames);
@@ -472,8 +471,7 @@ absl::StatusOr<std::vector<ConvertedScene>> ConvertNuScenes(
   MAMBABEV_ASSIGN_OR_RETURN(const auto selected, SelectScenes(tables, scene_names));
   std::vector<ConvertedScene> out;
   for (const NuScenesScene* scene : selected) {
-    MAMBABEV_ASSIGN_OR_RETURN(ConvertedScene converted,
-                                    ConvertScene(tables, dataroot, *scene));
+    MAMBABEV_ASSIGN_OR_RETURN(ConvertedScene converted, ConvertScene(tables, dataroot, *scene));
     out.push_back(std::move(converted));
   }
   return out;

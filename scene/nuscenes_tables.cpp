@@ -5,8 +5,8 @@
 #include <functional>
 #include <unordered_set>
 
-#include "scene/json_cursor.h"
 #include "base/status_macros.h"
+#include "scene/json_cursor.h"
 
 namespace mambabev {
 namespace {
@@ -64,8 +64,7 @@ absl::StatusOr<NuScenesSampleData> ParseSampleData(const JsonCursor& row) {
   MAMBABEV_ASSIGN_OR_RETURN(d.token, row.StringField("token"));
   MAMBABEV_ASSIGN_OR_RETURN(d.sample_token, row.StringField("sample_token"));
   MAMBABEV_ASSIGN_OR_RETURN(d.ego_pose_token, row.StringField("ego_pose_token"));
-  MAMBABEV_ASSIGN_OR_RETURN(d.calibrated_sensor_token,
-                                  row.StringField("calibrated_sensor_token"));
+  MAMBABEV_ASSIGN_OR_RETURN(d.calibrated_sensor_token, row.StringField("calibrated_sensor_token"));
   MAMBABEV_ASSIGN_OR_RETURN(d.timestamp_us, row.IntegerField("timestamp"));
   MAMBABEV_ASSIGN_OR_RETURN(JsonCursor key_frame, row.Field("is_key_frame"));
   MAMBABEV_ASSIGN_OR_RETURN(d.is_key_frame, key_frame.Bool());
@@ -216,7 +215,7 @@ absl::StatusOr<NuScenesTables> LoadNuScenesTables(const std::string& dataroot,
       LoadTable<NuScenesSampleData>(dir, "sample_data", &ParseSampleData,
                                     [](const NuScenesSampleData& d) { return d.is_key_frame; }));
   MAMBABEV_ASSIGN_OR_RETURN(t.calibrated_sensor,
-                                  LoadTable(dir, "calibrated_sensor", &ParseCalibratedSensor));
+                            LoadTable(dir, "calibrated_sensor", &ParseCalibratedSensor));
   MAMBABEV_ASSIGN_OR_RETURN(t.sensor, LoadTable(dir, "sensor", &ParseSensor));
   std::unordered_set<std::string> keyframe_poses;
   for (const NuScenesSampleData& d : t.sample_data.rows()) keyframe_poses.insert(d.ego_pose_token);
@@ -226,7 +225,7 @@ absl::StatusOr<NuScenesTables> LoadNuScenesTables(const std::string& dataroot,
         return keyframe_poses.count(p.token) > 0;
       }));
   MAMBABEV_ASSIGN_OR_RETURN(t.sample_annotation,
-                                  LoadTable(dir, "sample_annotation", &ParseAnnotation));
+                            LoadTable(dir, "sample_annotation", &ParseAnnotation));
   MAMBABEV_ASSIGN_OR_RETURN(t.instance, LoadTable(dir, "instance", &ParseInstance));
   MAMBABEV_ASSIGN_OR_RETURN(t.category, LoadTable(dir, "category", &ParseNamedRow));
   MAMBABEV_ASSIGN_OR_RETURN(t.attribute, LoadTable(dir, "attribute", &ParseNamedRow));

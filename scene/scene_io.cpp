@@ -133,8 +133,7 @@ absl::StatusOr<GroundTruth> ParseGroundTruth(const JsonCursor& c) {
   if (ego.has_value()) {
     MAMBABEV_ASSIGN_OR_RETURN(gt.ego_future, ParseFuture(*ego, /*allow_yaw=*/false));
   }
-  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> racks,
-                                  c.OptionalField("bicycle_racks"));
+  MAMBABEV_ASSIGN_OR_RETURN(std::optional<JsonCursor> racks, c.OptionalField("bicycle_racks"));
   if (racks.has_value()) {
     MAMBABEV_ASSIGN_OR_RETURN(size_t nr, racks->ArraySize());
     for (size_t i = 0; i < nr; ++i) {
@@ -166,8 +165,7 @@ absl::StatusOr<CameraFrame> ParseCamera(const JsonCursor& c) {
 absl::StatusOr<CanBusSample> ParseCan(const JsonCursor& c) {
   CanBusSample can;
   MAMBABEV_RETURN_IF_ERROR(c.NumbersField("velocity_mps", 3, can.velocity_mps.data()));
-  MAMBABEV_RETURN_IF_ERROR(
-      c.NumbersField("acceleration_mps2", 3, can.acceleration_mps2.data()));
+  MAMBABEV_RETURN_IF_ERROR(c.NumbersField("acceleration_mps2", 3, can.acceleration_mps2.data()));
   MAMBABEV_ASSIGN_OR_RETURN(can.yaw_rate_radps, c.NumberField("yaw_rate_radps"));
   return can;
 }
@@ -331,8 +329,7 @@ class Validator {
   absl::Status CheckGroundTruth(const std::string& path, const GroundTruth& gt,
                                 const Pose& ego) const {
     for (size_t i = 0; i < gt.boxes.size(); ++i) {
-      MAMBABEV_RETURN_IF_ERROR(
-          CheckBox(absl::StrCat(path, ".boxes[", i, "]"), gt.boxes[i], ego));
+      MAMBABEV_RETURN_IF_ERROR(CheckBox(absl::StrCat(path, ".boxes[", i, "]"), gt.boxes[i], ego));
     }
     if (gt.ego_future.has_value()) {
       MAMBABEV_RETURN_IF_ERROR(CheckFuture(path + ".ego_future", *gt.ego_future));
@@ -367,8 +364,7 @@ class Validator {
                      absl::StrCat(f.timestamp_us, " is not after frames[", i - 1, "] (",
                                   scene.frames[i - 1].timestamp_us, ")"));
       }
-      MAMBABEV_RETURN_IF_ERROR(
-          CheckQuaternion(p + ".ego_pose.rotation", f.ego_pose.rotation));
+      MAMBABEV_RETURN_IF_ERROR(CheckQuaternion(p + ".ego_pose.rotation", f.ego_pose.rotation));
       if (f.cameras.size() != scene.cameras.size()) {
         return Error(p + ".cameras", absl::StrCat("expected ", scene.cameras.size(),
                                                   " cameras, got ", f.cameras.size()));

@@ -21,16 +21,16 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "absl/time/clock.h"
-#include "absl/time/time.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "client/scene_stream.h"
+#include "scene/json_cursor.h"
+#include "scene/scene_io.h"
 #include "tests/server_process.h"
 #include "tests/test_server.h"
 #include "tools/eval/e2e_predictions.h"
-#include "scene/json_cursor.h"
-#include "scene/scene_io.h"
 #include "tools/synth/synth_cli.h"
 
 namespace mambabev {

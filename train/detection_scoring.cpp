@@ -4,13 +4,13 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "tools/eval/detection_eval.h"
-#include "tools/eval/detection_input.h"
 #include "base/attributes.h"
+#include "base/status_macros.h"
 #include "scene/box_util.h"
 #include "scene/geometry.h"
 #include "scene/scene_io.h"
-#include "base/status_macros.h"
+#include "tools/eval/detection_eval.h"
+#include "tools/eval/detection_input.h"
 
 namespace mambabev {
 

@@ -83,7 +83,7 @@ absl::StatusOr<std::unique_ptr<SceneDataset>> SceneDataset::Open(
   validator_options.camera_names.assign(names.begin(), names.begin() + config.num_cameras);
   validator_options.max_detections = static_cast<int>(config.max_detections);
   MAMBABEV_ASSIGN_OR_RETURN(server::FrameValidator validator,
-                                  server::FrameValidator::Create(validator_options));
+                            server::FrameValidator::Create(validator_options));
   MAMBABEV_ASSIGN_OR_RETURN(
       server::Preprocessor preprocessor,
       server::Preprocessor::Create(server::PreprocessorOptions::FromModelConfig(config)));

@@ -32,12 +32,12 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "base/rng.h"
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
 #include "model/mambabev.h"
 #include "server/core/frame_validator.h"
 #include "server/core/preprocessor.h"
-#include "base/rng.h"
 #include "train/detection_targets.h"
 #include "train/training_scene.h"
 

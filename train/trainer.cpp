@@ -3,8 +3,8 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
-#include "base/status_macros.h"
 #include "base/rng.h"
+#include "base/status_macros.h"
 #include "train/cpu_autocast.h"
 
 namespace mambabev {
@@ -69,7 +69,7 @@ std::string TrainerOptions::Problem() const {
 absl::StatusOr<std::unique_ptr<Trainer>> Trainer::Create(const TrainerOptions& options) {
   if (std::string p = options.Problem(); !p.empty()) return absl::InvalidArgumentError(p);
   MAMBABEV_ASSIGN_OR_RETURN(std::unique_ptr<SceneDataset> dataset,
-                                  SceneDataset::Open(options.scene_paths, options.model));
+                            SceneDataset::Open(options.scene_paths, options.model));
   return std::unique_ptr<Trainer>(new Trainer(options, std::move(dataset)));
 }
 
@@ -123,7 +123,7 @@ absl::StatusOr<torch::Tensor> Trainer::HistoryBev(const SampleRef& sample,
   std::optional<size_t> previous;
   for (size_t k = 0; k + 1 < queue.size(); ++k) {
     MAMBABEV_ASSIGN_OR_RETURN(const FrameInput input,
-                                    dataset_->LoadFrame(sample.scene, queue[k], previous));
+                              dataset_->LoadFrame(sample.scene, queue[k], previous));
     bev = Float32(model_->EncodeBev(StackFrames({input}, {bev}, options_.model))[0]);
     previous = queue[k];
   }
@@ -149,7 +149,7 @@ absl::StatusOr<StepReport> Trainer::Step() {
     const std::optional<size_t> previous =
         queue.size() > 1 ? std::optional<size_t>(queue[queue.size() - 2]) : std::nullopt;
     MAMBABEV_ASSIGN_OR_RETURN(FrameInput input,
-                                    dataset_->LoadFrame(sample.scene, sample.frame, previous));
+                              dataset_->LoadFrame(sample.scene, sample.frame, previous));
     current.push_back(std::move(input));
     prev_bev.push_back(bev);
     targets.push_back(dataset_->targets(index));
@@ -239,8 +239,7 @@ absl::Status Trainer::SaveCheckpoint(const std::string& dir) const {
 }
 
 absl::Status Trainer::Resume(const std::string& dir) {
-  MAMBABEV_ASSIGN_OR_RETURN(const TrainerState loaded,
-                                  LoadCheckpoint(dir, *model_, *optimizer_));
+  MAMBABEV_ASSIGN_OR_RETURN(const TrainerState loaded, LoadCheckpoint(dir, *model_, *optimizer_));
   const auto mismatch = [&](const char* flag, auto theirs, auto ours) {
     return absl::FailedPreconditionError(absl::StrCat(dir, " was trained with --", flag, "=",
                                                       theirs, "; this run has --", flag, "=", ours));

@@ -1,8 +1,8 @@
 #include "train/training_scene.h"
 
+#include "base/status_macros.h"
 #include "scene/scene.h"
 #include "scene/scene_io.h"
-#include "base/status_macros.h"
 
 namespace mambabev {
 namespace {

@@ -5,9 +5,9 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "base/attributes.h"
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
-#include "base/attributes.h"
 
 namespace mambabev::server {
 

@@ -6,8 +6,8 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "server/core/image_header.h"
 #include "base/status_macros.h"
+#include "server/core/image_header.h"
 
 namespace mambabev::server {
 

@@ -8,10 +8,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "base/status_macros.h"
 #include "model/core/ego_motion.h"
 #include "server/core/image_header.h"
 #include "server/core/jpeg_decoder.h"
-#include "base/status_macros.h"
 
 namespace mambabev::server {
 
@@ -172,10 +172,9 @@ absl::StatusOr<PreprocessedFrame> Preprocessor::Run(const FrameRequest& frame) c
   out.ego2img = torch::zeros({n, 4, 4});
   const int64_t image_stride = 3 * options_.image_height * options_.image_width;
   for (int64_t i = 0; i < n; ++i) {
-    MAMBABEV_RETURN_IF_ERROR(RunCamera(frame.cameras[static_cast<size_t>(i)],
-                                              static_cast<size_t>(i),
-                                              out.images.data_ptr<float>() + i * image_stride,
-                                              out.ego2img.data_ptr<float>() + i * 16));
+    MAMBABEV_RETURN_IF_ERROR(RunCamera(
+        frame.cameras[static_cast<size_t>(i)], static_cast<size_t>(i),
+        out.images.data_ptr<float>() + i * image_stride, out.ego2img.data_ptr<float>() + i * 16));
   }
   return out;
 }

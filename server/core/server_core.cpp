@@ -13,7 +13,7 @@ absl::StatusOr<std::unique_ptr<ServerCore>> ServerCore::Create(const ServerCoreO
   const ModelConfig config = loaded.config;
   const std::string identity = loaded.weights_identity;
   MAMBABEV_ASSIGN_OR_RETURN(std::unique_ptr<MambaBevInferenceModel> model,
-                                   MambaBevInferenceModel::Create(std::move(loaded), options.runtime));
+                            MambaBevInferenceModel::Create(std::move(loaded), options.runtime));
   return CreateWithModel(options, config, identity, std::move(model), observer, clock);
 }
 
@@ -38,8 +38,9 @@ absl::StatusOr<std::unique_ptr<ServerCore>> ServerCore::CreateWithModel(
   core->info_ = MakeModelInfo(config, frames.camera_names, weights_identity);
   MAMBABEV_ASSIGN_OR_RETURN(core->sessions_, SessionStore::Create(sessions, clock, observer));
   MAMBABEV_ASSIGN_OR_RETURN(
-      core->batcher_, Batcher::Create(options.batcher, std::move(validator), std::move(preprocessor),
-                                      std::move(model), core->sessions_.get(), observer, clock));
+      core->batcher_,
+      Batcher::Create(options.batcher, std::move(validator), std::move(preprocessor),
+                      std::move(model), core->sessions_.get(), observer, clock));
   return core;
 }
 

@@ -15,9 +15,9 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "tools/eval/detection_eval.h"
 #include "scene/json_cursor.h"
 #include "scene/scene.h"
+#include "tools/eval/detection_eval.h"
 
 namespace mambabev {
 

@@ -6,8 +6,8 @@
 #include <string>
 
 #include "absl/status/status.h"
-#include "tools/eval/detection_eval.h"
 #include "scene/json_cursor.h"
+#include "tools/eval/detection_eval.h"
 
 namespace mambabev {
 

@@ -22,9 +22,9 @@
 #include <string>
 #include <vector>
 
-#include "tools/eval/e2e_predictions.h"
 #include "scene/json_cursor.h"
 #include "scene/scene.h"
+#include "tools/eval/e2e_predictions.h"
 
 namespace mambabev {
 

@@ -10,14 +10,14 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "base/attributes.h"
+#include "base/rng.h"
+#include "base/status_macros.h"
 #include "scene/box_util.h"
 #include "scene/scene_io.h"
-#include "base/status_macros.h"
 #include "tools/synth/lidar_counts.h"
 #include "tools/synth/renderer.h"
 #include "tools/synth/rig.h"
 #include "tools/synth/rigid.h"
-#include "base/rng.h"
 
 namespace mambabev {
 

@@ -5,9 +5,9 @@
 #include <cmath>
 #include <limits>
 
+#include "base/rng.h"
 #include "scene/scene.h"
 #include "tools/synth/object_catalog.h"
-#include "base/rng.h"
 #include "tools/synth/road_layout.h"
 
 namespace mambabev {

@@ -5,9 +5,9 @@
 #include <cmath>
 #include <set>
 
+#include "base/rng.h"
 #include "scene/scene.h"
 #include "tools/synth/object_catalog.h"
-#include "base/rng.h"
 
 namespace mambabev {
 namespace {

@@ -2,11 +2,11 @@
 
 #include <atomic>
 #include <memory>
-
-#include <memory>
+#include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "base/status_macros.h"
 #include "server/core/frame_validator.h"
 #include "server/grpc/convert.h"
 #include "server/grpc/stream_scene_reactor.h"
@@ -133,12 +133,22 @@ bool MambaBevService::AwaitStreamsDone(absl::Time deadline) {
 bool MambaBevService::NoStreamsOpen() const { return streams_.empty(); }
 
 absl::StatusOr<MambaBevService::Caller> MambaBevService::BeginCall(
-    const grpc::CallbackServerContext& context) const {
-  absl::StatusOr<std::string> tenant = Authenticate(context);
-  if (!tenant.ok()) return tenant.status();
-  absl::StatusOr<const ServiceCore*> core = ReadyCore();
-  if (!core.ok()) return core.status();
-  return Caller{*std::move(tenant), *core};
+    const grpc::CallbackServerContext& context, const std::string* session_in_message) const {
+  MAMBABEV_ASSIGN_OR_RETURN(std::string tenant, Authenticate(context));
+  MAMBABEV_ASSIGN_OR_RETURN(const ServiceCore* core, ReadyCore());
+  std::string session;
+  if (session_in_message != nullptr) {
+    MAMBABEV_ASSIGN_OR_RETURN(session, QuerySession(context, *session_in_message));
+  }
+  return Caller{std::move(tenant), core, std::move(session)};
+}
+
+template <typename Answer>
+grpc::ServerUnaryReactor* MambaBevService::Query(grpc::CallbackServerContext* context,
+                                                 const std::string* session_in_message,
+                                                 Answer answer) {
+  absl::StatusOr<Caller> caller = BeginCall(*context, session_in_message);
+  return FinishUnary(context, caller.ok() ? answer(*caller) : caller.status());
 }
 
 absl::StatusOr<const ServiceCore*> MambaBevService::ReadyCore() const {
@@ -235,42 +245,31 @@ grpc::ServerUnaryReactor* MambaBevService::Detect(grpc::CallbackServerContext* c
 grpc::ServerUnaryReactor* MambaBevService::GetLatest(grpc::CallbackServerContext* context,
                                                      const v1::GetLatestRequest* request,
                                                      v1::FrameResult* result) {
-  absl::StatusOr<Caller> caller = BeginCall(*context);
-  if (!caller.ok()) return FinishUnary(context, caller.status());
-  const std::string& tenant = caller->tenant;
-  const ServiceCore* core = caller->core;
-  absl::StatusOr<std::string> session = QuerySession(*context, request->session_id());
-  if (!session.ok()) return FinishUnary(context, session.status());
-  absl::StatusOr<std::shared_ptr<const FrameResult>> latest =
-      core->sessions->GetLatest(tenant, *session);
-  if (!latest.ok()) return FinishUnary(context, latest.status());
-  ResultToProto(**latest, result);
-  return FinishUnary(context, absl::OkStatus());
+  return Query(context, &request->session_id(), [result](const Caller& caller) {
+    MAMBABEV_ASSIGN_OR_RETURN(const std::shared_ptr<const FrameResult> latest,
+                              caller.core->sessions->GetLatest(caller.tenant, caller.session));
+    ResultToProto(*latest, result);
+    return absl::OkStatus();
+  });
 }
 
 grpc::ServerWriteReactor<v1::WatchEvent>* MambaBevService::WatchSession(
     grpc::CallbackServerContext* context, const v1::WatchRequest* request) {
-  absl::StatusOr<std::string> tenant = Authenticate(*context);
-  SessionKey key(tenant.value_or(""), "");
-  std::optional<grpc::Status> error;
-  absl::StatusOr<const ServiceCore*> core = ReadyCore();
-  absl::StatusOr<std::string> session = QuerySession(*context, request->session_id());
+  absl::StatusOr<Caller> caller = BeginCall(*context, &request->session_id());
   const int buffer = request->buffer_size() == 0 ? options_.default_watch_buffer
                                                  : request->buffer_size();
-  if (!tenant.ok()) {
-    error = ToGrpcStatus(tenant.status());
-  } else if (!core.ok()) {
-    error = ToGrpcStatus(core.status());
-  } else if (!session.ok()) {
-    error = ToGrpcStatus(session.status());
+  SessionKey key;
+  std::optional<grpc::Status> error;
+  if (!caller.ok()) {
+    error = ToGrpcStatus(caller.status());
   } else if (buffer < 0 || buffer > options_.max_watch_buffer) {
     error = grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                          absl::StrCat("buffer_size: must be in [0, ", options_.max_watch_buffer,
                                       "] (0: ", options_.default_watch_buffer, "); was ",
                                       request->buffer_size()));
   } else {
-    key.second = *session;
-    absl::StatusOr<SessionInfo> info = (*core)->sessions->Describe(key.first, key.second);
+    key = SessionKey(caller->tenant, caller->session);
+    absl::StatusOr<SessionInfo> info = caller->core->sessions->Describe(key.first, key.second);
     if (!info.ok()) error = ToGrpcStatus(info.status());
   }
   return new WatchSessionReactor(hub_, key, error.has_value() ? 1 : buffer, error);
@@ -279,57 +278,46 @@ grpc::ServerWriteReactor<v1::WatchEvent>* MambaBevService::WatchSession(
 grpc::ServerUnaryReactor* MambaBevService::EndSession(grpc::CallbackServerContext* context,
                                                       const v1::EndSessionRequest* request,
                                                       v1::EndSessionResponse* response) {
-  absl::StatusOr<Caller> caller = BeginCall(*context);
-  if (!caller.ok()) return FinishUnary(context, caller.status());
-  const std::string& tenant = caller->tenant;
-  const ServiceCore* core = caller->core;
-  absl::StatusOr<std::string> session = QuerySession(*context, request->session_id());
-  if (!session.ok()) return FinishUnary(context, session.status());
-  const SessionKey key(tenant, *session);
-  absl::StatusOr<SessionInfo> info = core->sessions->Describe(key.first, key.second);
-  if (!info.ok()) return FinishUnary(context, info.status());
-  absl::Status ended = core->sessions->End(key.first, key.second);
-  if (!ended.ok()) return FinishUnary(context, ended);
-  hub_->EndSession(key, grpc::Status::OK);
-  *response->mutable_session() = SessionInfoToProto(*info);
-  return FinishUnary(context, absl::OkStatus());
+  return Query(context, &request->session_id(), [this, response](const Caller& caller) {
+    const SessionKey key(caller.tenant, caller.session);
+    MAMBABEV_ASSIGN_OR_RETURN(const SessionInfo info,
+                              caller.core->sessions->Describe(key.first, key.second));
+    MAMBABEV_RETURN_IF_ERROR(caller.core->sessions->End(key.first, key.second));
+    hub_->EndSession(key, grpc::Status::OK);
+    *response->mutable_session() = SessionInfoToProto(info);
+    return absl::OkStatus();
+  });
 }
 
 grpc::ServerUnaryReactor* MambaBevService::DescribeSession(
     grpc::CallbackServerContext* context, const v1::DescribeSessionRequest* request,
     v1::SessionInfo* response) {
-  absl::StatusOr<Caller> caller = BeginCall(*context);
-  if (!caller.ok()) return FinishUnary(context, caller.status());
-  const std::string& tenant = caller->tenant;
-  const ServiceCore* core = caller->core;
-  absl::StatusOr<std::string> session = QuerySession(*context, request->session_id());
-  if (!session.ok()) return FinishUnary(context, session.status());
-  absl::StatusOr<SessionInfo> info = core->sessions->Describe(tenant, *session);
-  if (!info.ok()) return FinishUnary(context, info.status());
-  *response = SessionInfoToProto(*info);
-  return FinishUnary(context, absl::OkStatus());
+  return Query(context, &request->session_id(), [response](const Caller& caller) {
+    MAMBABEV_ASSIGN_OR_RETURN(const SessionInfo info,
+                              caller.core->sessions->Describe(caller.tenant, caller.session));
+    *response = SessionInfoToProto(info);
+    return absl::OkStatus();
+  });
 }
 
 grpc::ServerUnaryReactor* MambaBevService::ListSessions(grpc::CallbackServerContext* context,
                                                         const v1::ListSessionsRequest* request,
                                                         v1::ListSessionsResponse* response) {
-  absl::StatusOr<Caller> caller = BeginCall(*context);
-  if (!caller.ok()) return FinishUnary(context, caller.status());
-  const std::string& tenant = caller->tenant;
-  const ServiceCore* core = caller->core;
-  for (const SessionInfo& info : core->sessions->List(tenant)) {
-    *response->add_sessions() = SessionInfoToProto(info);
-  }
-  return FinishUnary(context, absl::OkStatus());
+  return Query(context, nullptr, [response](const Caller& caller) {
+    for (const SessionInfo& info : caller.core->sessions->List(caller.tenant)) {
+      *response->add_sessions() = SessionInfoToProto(info);
+    }
+    return absl::OkStatus();
+  });
 }
 
 grpc::ServerUnaryReactor* MambaBevService::GetModelInfo(grpc::CallbackServerContext* context,
                                                         const v1::GetModelInfoRequest* request,
                                                         v1::ModelInfo* response) {
-  absl::StatusOr<Caller> caller = BeginCall(*context);
-  if (!caller.ok()) return FinishUnary(context, caller.status());
-  *response = caller->core->model_info;
-  return FinishUnary(context, absl::OkStatus());
+  return Query(context, nullptr, [response](const Caller& caller) {
+    *response = caller.core->model_info;
+    return absl::OkStatus();
+  });
 }
 
 }  // namespace mambabev::server

@@ -127,13 +127,23 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
 
  private:
   bool NoStreamsOpen() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  // Who calls, on what: the start of every unary query.
+  // Who calls, on what: the start of every query (the unary ones and WatchSession).
   struct Caller {
     std::string tenant;
     const ServiceCore* core;
+    std::string session;  // the session the call names; "" for a call about no one session
   };
-  // Authenticate, then ReadyCore: UNAUTHENTICATED first, then UNAVAILABLE while loading.
-  absl::StatusOr<Caller> BeginCall(const grpc::CallbackServerContext& context) const;
+  // Authenticate, then ReadyCore, then, for a call about one session (`session_in_message`: the
+  // request's session_id field), QuerySession: UNAUTHENTICATED first, then UNAVAILABLE while
+  // loading, then INVALID_ARGUMENT for the session id. `session_in_message` may be null.
+  absl::StatusOr<Caller> BeginCall(const grpc::CallbackServerContext& context,
+                                   const std::string* session_in_message) const;
+  // A unary query whole: BeginCall, then `answer(caller)` (an absl::Status, filling the response
+  // when OK); finishes the call on the context's default reactor, which it returns, with the
+  // first error or with answer's status. Runs on the handler's thread; `answer` must not block.
+  template <typename Answer>
+  grpc::ServerUnaryReactor* Query(grpc::CallbackServerContext* context,
+                                  const std::string* session_in_message, Answer answer);
   // The attached core, or UNAVAILABLE.
   absl::StatusOr<const ServiceCore*> ReadyCore() const;
   // Finishes a unary call with `status`, adding the retry hint for RESOURCE_EXHAUSTED.

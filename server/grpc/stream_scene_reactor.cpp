@@ -30,7 +30,7 @@ StreamSceneReactor::StreamSceneReactor(MambaBevService* service,
 
 void StreamSceneReactor::PinForEnd(const grpc::Status& status) {
   absl::MutexLock lock(&mu_);
-  ++pins_;
+  PinLocked();
   if (!end_status_.has_value()) end_status_ = status;
 }
 
@@ -78,7 +78,7 @@ void StreamSceneReactor::HandleFrame() {
   request->cancelled = call_cancelled_;
   {
     absl::MutexLock lock(&mu_);
-    ++pins_;  // held by the core's callback
+    PinLocked();  // held by the core's callback
     if (decoding_) {
       held_.emplace(HeldFrame{sequence, *std::move(request), bytes});
       return;
@@ -226,25 +226,9 @@ void StreamSceneReactor::OnCancel() {
   Pump();
 }
 
-void StreamSceneReactor::Unpin() {
-  bool destroy = false;
-  {
-    absl::MutexLock lock(&mu_);
-    --pins_;
-    destroy = done_ && pins_ == 0;
-  }
-  if (destroy) delete this;
-}
-
 void StreamSceneReactor::OnDone() {
   service_->UnregisterStream(this);
-  bool destroy = false;
-  {
-    absl::MutexLock lock(&mu_);
-    done_ = true;
-    destroy = pins_ == 0;
-  }
-  if (destroy) delete this;
+  Done();
 }
 
 }  // namespace mambabev::server

@@ -18,7 +18,8 @@
 // state stays for a later stream. The service's
 // EndCalls stops reading and finishes with its status after the pending results.
 //
-// Lifetime: deleted after OnDone once no core callback or service call still holds a pin. Every
+// Lifetime (reactor_lifetime.h): deleted after OnDone once no core callback or service call still
+// holds a pin; each frame held or handed to the core holds one until it is answered. Every
 // operation is started before Finish: a read decided under the lock holds Finish back until it
 // has been started.
 // Threading: every method may be called from any thread; gRPC operations start with no lock held.
@@ -39,12 +40,14 @@
 #include "absl/time/time.h"
 #include "mambabev/v1/mambabev.pb.h"
 #include "server/core/frame.h"
+#include "server/grpc/reactor_lifetime.h"
 
 namespace mambabev::server {
 
 class MambaBevService;
 
-class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::FrameResult> {
+class StreamSceneReactor final
+    : public ReactorLifetime<grpc::ServerBidiReactor<v1::Frame, v1::FrameResult>> {
  public:
   // Registers with `service` and starts the first read. `service` must outlive the call.
   StreamSceneReactor(MambaBevService* service, grpc::CallbackServerContext* context);
@@ -73,7 +76,6 @@ class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::F
   void Complete(uint64_t sequence, v1::FrameResult result);
   // Starts the next write, read or Finish, as the state allows.
   void Pump();
-  void Unpin();
 
   MambaBevService* const service_;
   std::string tenant_;  // set by the constructor, before the first read
@@ -81,7 +83,6 @@ class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::F
   const std::shared_ptr<std::atomic<bool>> call_cancelled_ = std::make_shared<std::atomic<bool>>(false);
   const std::string metadata_session_id_;
 
-  absl::Mutex mu_;
   v1::Frame frame_;        // the read in flight's target; touched only by the read path
   v1::FrameResult write_;  // the write in flight; owned by the writer while writing_
   std::deque<std::optional<v1::FrameResult>> slots_ ABSL_GUARDED_BY(mu_);  // unanswered, in order
@@ -108,8 +109,6 @@ class StreamSceneReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::F
   bool reads_done_ ABSL_GUARDED_BY(mu_) = false;
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
   bool finished_ ABSL_GUARDED_BY(mu_) = false;
-  bool done_ ABSL_GUARDED_BY(mu_) = false;
-  int pins_ ABSL_GUARDED_BY(mu_) = 0;
   std::optional<grpc::Status> end_status_ ABSL_GUARDED_BY(mu_);
 };
 

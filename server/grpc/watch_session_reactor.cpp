@@ -32,13 +32,13 @@ WatchSessionReactor::WatchSessionReactor(WatchHub* hub, SessionKey key, int buff
 
 void WatchSessionReactor::PushPinned(std::shared_ptr<const v1::FrameResult> result) {
   absl::MutexLock lock(&mu_);
-  ++pins_;
+  PinLocked();
   if (!end_status_.has_value()) buffer_.Push(std::move(result));
 }
 
 void WatchSessionReactor::EndPinned(const grpc::Status& status) {
   absl::MutexLock lock(&mu_);
-  ++pins_;
+  PinLocked();
   if (!end_status_.has_value()) end_status_ = status;
 }
 
@@ -89,25 +89,9 @@ void WatchSessionReactor::OnCancel() {
   Pump();
 }
 
-void WatchSessionReactor::Unpin() {
-  bool destroy = false;
-  {
-    absl::MutexLock lock(&mu_);
-    --pins_;
-    destroy = done_ && pins_ == 0;
-  }
-  if (destroy) delete this;
-}
-
 void WatchSessionReactor::OnDone() {
   hub_->Unregister(key_, this);
-  bool destroy = false;
-  {
-    absl::MutexLock lock(&mu_);
-    done_ = true;
-    destroy = pins_ == 0;
-  }
-  if (destroy) delete this;
+  Done();
 }
 
 }  // namespace mambabev::server

@@ -3,9 +3,9 @@
 // event. Initial metadata goes out as soon as the subscriber is registered, so a client that has
 // it knows every later result will reach it (or be counted as dropped).
 //
-// Lifetime: created by the service, deleted after OnDone once no one holds a pin. The hub pins a
-// reactor (under its lock) before touching it outside its lock, so a reactor never disappears
-// between the hub's decision and its gRPC call.
+// Lifetime (reactor_lifetime.h): created by the service, deleted after OnDone once no one holds a
+// pin. The hub pins a reactor (under its lock) before touching it outside its lock, so a reactor
+// never disappears between the hub's decision and its gRPC call.
 //
 // Threading: every method may be called from any thread; gRPC operations start with no lock held.
 #pragma once
@@ -17,12 +17,14 @@
 
 #include "absl/synchronization/mutex.h"
 #include "mambabev/v1/mambabev.pb.h"
+#include "server/grpc/reactor_lifetime.h"
 #include "server/grpc/watch_buffer.h"
 #include "server/grpc/watch_hub.h"
 
 namespace mambabev::server {
 
-class WatchSessionReactor final : public grpc::ServerWriteReactor<v1::WatchEvent> {
+class WatchSessionReactor final
+    : public ReactorLifetime<grpc::ServerWriteReactor<v1::WatchEvent>> {
  public:
   // Registers with `hub` (when `key` is set); if the hub has ended, the call ends UNAVAILABLE.
   // With `error`, the call ends with it at once and nothing is registered.
@@ -35,7 +37,7 @@ class WatchSessionReactor final : public grpc::ServerWriteReactor<v1::WatchEvent
   void EndPinned(const grpc::Status& status);
   // Starts the next write or the Finish, as the state allows.
   void Pump();
-  void Unpin();
+  using ReactorLifetime::Unpin;
 
   void OnWriteDone(bool ok) override;
   void OnCancel() override;
@@ -44,14 +46,11 @@ class WatchSessionReactor final : public grpc::ServerWriteReactor<v1::WatchEvent
  private:
   WatchHub* const hub_;
   const SessionKey key_;
-  absl::Mutex mu_;
   WatchBuffer<v1::FrameResult> buffer_ ABSL_GUARDED_BY(mu_);
   v1::WatchEvent event_;  // the write in flight; owned by the writer while writing_
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
   bool finished_ ABSL_GUARDED_BY(mu_) = false;
-  bool done_ ABSL_GUARDED_BY(mu_) = false;
-  int pins_ ABSL_GUARDED_BY(mu_) = 0;
   std::optional<grpc::Status> end_status_ ABSL_GUARDED_BY(mu_);
 };
 

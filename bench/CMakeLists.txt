@@ -6,6 +6,7 @@ target_compile_options(mambabev-bench PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev-bench REUSE_FROM mambabev_model)
 
 if(NOT MAMBABEV_MODEL_ONLY)
+  add_subdirectory(preprocess)
   add_subdirectory(serving)
   # The device and dtype flags, as a CPU-only machine answers them (not on a GPU box).
   add_test(NAME mambabev_bench_cli

@@ -6,7 +6,7 @@ find_package(JPEG REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
 file(GLOB server_core_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-list(FILTER server_core_sources EXCLUDE REGEX "(_test|_bench)\\.cpp$")
+list(FILTER server_core_sources EXCLUDE REGEX "_test\\.cpp$")
 
 add_library(mambabev_server_core STATIC ${server_core_sources})
 target_include_directories(mambabev_server_core PUBLIC ${PROJECT_SOURCE_DIR})
@@ -35,11 +35,3 @@ foreach(t preprocessor_test frame_validator_test jpeg_decoder_test)
     target_include_directories(mambabev_server_core_${t} PRIVATE ${OpenCV_INCLUDE_DIRS})
   endif()
 endforeach()
-
-# JSON lines: full, reduced (ours and OpenCV's) and entropy-only decodes of 1600x900 JPEGs, per
-# image, and the preprocessing of a six-camera frame.
-add_executable(mambabev-bench-preprocess preprocess_bench.cpp)
-target_link_libraries(mambabev-bench-preprocess PRIVATE mambabev_server_core JPEG::JPEG opencv_core
-                      opencv_imgproc opencv_imgcodecs absl::strings)
-target_include_directories(mambabev-bench-preprocess PRIVATE ${OpenCV_INCLUDE_DIRS})
-target_compile_options(mambabev-bench-preprocess PRIVATE ${MAMBABEV_WARNINGS})

@@ -23,6 +23,10 @@ target_link_libraries(mambabev_e2e_grpc_storm_test PRIVATE opencv_core opencv_im
 target_include_directories(mambabev_e2e_grpc_storm_test PRIVATE ${OpenCV_INCLUDE_DIRS})
 # TLS, mutual TLS, bearer tokens, tenant scoping and the stream limit (certificates by openssl).
 mambabev_add_e2e_test(mambabev_e2e_security_test security_test.cpp)
+# The three above run the core on FakeModel (server/core/testing/).
+foreach(test mambabev_e2e_grpc_service_test mambabev_e2e_grpc_storm_test mambabev_e2e_security_test)
+  target_link_libraries(${test} PRIVATE mambabev_server_testing)
+endforeach()
 # The real small-preset network end to end through gRPC.
 mambabev_add_e2e_test(mambabev_e2e_small_model_test small_model_test.cpp)
 # build/bin/mambabev-server as a subprocess: health, Detect, SIGTERM (also under load).

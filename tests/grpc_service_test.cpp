@@ -18,7 +18,7 @@
 #include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
-#include "server/core/fake_model.h"
+#include "server/core/testing/fake_model.h"
 #include "server/grpc/convert.h"
 #include "tests/test_server.h"
 

@@ -28,7 +28,7 @@
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
-#include "server/core/fake_model.h"
+#include "server/core/testing/fake_model.h"
 #include "server/grpc/convert.h"
 #include "tests/test_server.h"
 

@@ -9,7 +9,7 @@
 
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
-#include "server/core/fake_model.h"
+#include "server/core/testing/fake_model.h"
 #include "tests/test_certs.h"
 #include "tests/test_server.h"
 

@@ -11,8 +11,8 @@
 #include "client/mambabev_client.h"
 #include "client/synthetic_frame.h"
 #include "model/core/config.h"
-#include "server/core/fake_model.h"
 #include "server/core/frame_validator.h"
+#include "server/core/testing/fake_model.h"
 #include "server/grpc/mambabev_server.h"
 
 namespace mambabev::testing {

@@ -8,8 +8,8 @@
 #include <thread>
 
 #include "absl/synchronization/notification.h"
-#include "server/core/fake_model.h"
-#include "server/core/test_frames.h"
+#include "server/core/testing/fake_model.h"
+#include "server/core/testing/test_frames.h"
 
 namespace mambabev::server {
 namespace {

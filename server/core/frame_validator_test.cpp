@@ -9,7 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "server/core/image_header.h"
-#include "server/core/test_frames.h"
+#include "server/core/testing/test_frames.h"
 
 namespace mambabev::server {
 namespace {

@@ -11,7 +11,7 @@
 
 #include "model/core/ego_motion.h"
 #include "server/core/image_header.h"
-#include "server/core/test_frames.h"
+#include "server/core/testing/test_frames.h"
 
 namespace mambabev::server {
 namespace {

@@ -7,7 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
-#include "server/core/test_frames.h"
+#include "server/core/testing/test_frames.h"
 
 namespace mambabev::server {
 namespace {

@@ -57,7 +57,7 @@ set_target_properties(model_prebuilt PROPERTIES
 target_link_libraries(model_prebuilt INTERFACE rig_prebuilt ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX)
 
 file(GLOB core_sources ${root}/server/core/*.cpp)
-list(FILTER core_sources EXCLUDE REGEX "(_test|_bench)\\.cpp$")
+list(FILTER core_sources EXCLUDE REGEX "_test\\.cpp$")
 add_library(core_sanitized STATIC ${core_sources})
 # As server/core/CMakeLists.txt defines it for the one file that reads it.
 set_source_files_properties(${root}/server/core/model_loader.cpp PROPERTIES
@@ -82,9 +82,14 @@ if(MAMBABEV_SANITIZER STREQUAL "thread")
   set(test_objects $<TARGET_OBJECTS:absl_mutex_tsan>)
 endif()
 
+# The core's test doubles (server/core/testing/), for the tests below only.
+add_library(core_testing_sanitized STATIC ${root}/server/core/testing/fake_model.cpp)
+target_link_libraries(core_testing_sanitized PUBLIC core_sanitized)
+target_precompile_headers(core_testing_sanitized REUSE_FROM core_sanitized)
+
 foreach(test session_store_test batcher_test frame_validator_test)
   add_executable(${test} ${root}/server/core/${test}.cpp ${test_objects})
-  target_link_libraries(${test} PRIVATE core_sanitized GTest::gtest GTest::gtest_main dl)
+  target_link_libraries(${test} PRIVATE core_testing_sanitized GTest::gtest GTest::gtest_main dl)
   target_precompile_headers(${test} REUSE_FROM core_sanitized)
   set_target_properties(${test} PROPERTIES ENABLE_EXPORTS ON)
 endforeach()
@@ -110,7 +115,8 @@ target_precompile_headers(grpc_sanitized REUSE_FROM core_sanitized)
 
 foreach(test grpc_service_test grpc_storm_test)
   add_executable(${test} ${root}/tests/${test}.cpp ${test_objects})
-  target_link_libraries(${test} PRIVATE grpc_sanitized GTest::gtest GTest::gtest_main dl)
+  target_link_libraries(${test} PRIVATE grpc_sanitized core_testing_sanitized GTest::gtest
+                        GTest::gtest_main dl)
   target_precompile_headers(${test} REUSE_FROM core_sanitized)
   set_target_properties(${test} PROPERTIES ENABLE_EXPORTS ON)
 endforeach()

@@ -1,4 +1,4 @@
-#include "server/core/fake_model.h"
+#include "server/core/testing/fake_model.h"
 
 #include <torch/torch.h>
 

@@ -139,4 +139,16 @@ std::vector<std::string> Arguments(int argc, char** argv, int first) {
                       : std::vector<std::string>();
 }
 
+std::vector<std::string> FlagsDefinedIn(absl::string_view file) {
+  // Abseil records a flag's file without its leading slashes (its default normalize_filename).
+  const size_t start = file.find_first_not_of("/\\");
+  file.remove_prefix(start == absl::string_view::npos ? file.size() : start);
+  std::vector<std::string> names;
+  for (const auto& [name, flag] : absl::GetAllFlags()) {
+    if (flag->Filename() == file) names.emplace_back(name);
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
 }  // namespace mambabev

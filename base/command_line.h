@@ -74,6 +74,10 @@ std::optional<int> HandleCommandLine(const CommandSpec& spec, const std::vector<
 absl::Status InvalidFlagValue(absl::string_view flag, absl::string_view expected,
                               absl::string_view text);
 
+// The names of the Abseil flags defined in source file `file` (pass __FILE__ from the file that
+// defines a binary's flags), sorted: a spec's flag list that cannot drift from the ABSL_FLAGs.
+std::vector<std::string> FlagsDefinedIn(absl::string_view file);
+
 // argv[first..argc) as strings: the arguments after the program's name (first =
 // 1).
 std::vector<std::string> Arguments(int argc, char** argv, int first = 1);

@@ -97,5 +97,11 @@ TEST(CommandLineTest, HelpListsTheFlagsAndErrorsTheUsage) {
   EXPECT_FALSE(HandleCommandLine(Synth(), {"--out=x", "--seed=1"}, out, err, &parsed).has_value());
 }
 
+TEST(CommandLineTest, FlagsDefinedInListsExactlyOneFilesFlags) {
+  EXPECT_EQ(FlagsDefinedIn(__FILE__),
+            (std::vector<std::string>{"frames", "hz", "out", "seed", "video"}));
+  EXPECT_TRUE(FlagsDefinedIn("no/such/file.cpp").empty());
+}
+
 }  // namespace
 }  // namespace mambabev

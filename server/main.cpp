@@ -6,18 +6,19 @@
 // NOT_SERVING, drain (every accepted frame answered), shut down within --shutdown_grace_ms, exit 0.
 #include <csignal>
 #include <cstdio>
+#include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 
 #include <pthread.h>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
+#include "base/command_line.h"
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
@@ -264,7 +265,16 @@ int Run() {
 
 int main(int argc, char** argv) {
   mambabev::KeepLargeAllocationsInHeap();  // before any thread starts
-  absl::SetProgramUsageMessage("Serves MambaBEV over gRPC. See --help for the flags.");
-  absl::ParseCommandLine(argc, argv);
+  const mambabev::CommandSpec spec{
+      "mambabev-server",
+      "  mambabev-server [--model=DIR | --preset=NAME | --config=FILE] [--listen=HOST:PORT] ...\n"
+      "Serves MambaBEV over gRPC (docs/operations.md).\n",
+      mambabev::FlagsDefinedIn(__FILE__),
+      {}};
+  mambabev::ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = mambabev::HandleCommandLine(
+          spec, mambabev::Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
+    return *exit_code;
+  }
   return mambabev::server::Run();
 }

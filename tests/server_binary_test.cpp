@@ -179,6 +179,24 @@ void SigtermUnderLoad(int64_t shutdown_grace_ms) {
 }
 
 // A 3 s grace: on a quiet machine the drain finishes in time; on a loaded one it may not.
+// The command-line rules of every binary (base/command_line.h): a flag given twice, one the
+// server does not take and a positional argument each end it with exit code 2 and a message
+// naming the argument, before anything listens.
+TEST(ServerBinaryTest, RefusesARepeatedUnknownOrPositionalArgumentWithExitTwo) {
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"--threads=1", "--threads=2"}, "mambabev-server: --threads given twice"},
+      {{"--thread=1"}, "mambabev-server: unknown flag --thread"},
+      {{"small"}, "mambabev-server: expected --flag=value, got \"small\""},
+  };
+  for (const auto& [flags, message] : cases) {
+    testing::ServerProcess process;
+    EXPECT_EQ(process.Start(flags), 0) << process.log();
+    EXPECT_EQ(process.Stop(0, absl::Seconds(10)), 2) << message;
+    EXPECT_NE((process.log() + process.RestOfLog()).find(message), std::string::npos)
+        << process.log();
+  }
+}
+
 TEST(ServerBinaryTest, SigtermUnderLoadAnswersEveryAcceptedFrameInOrderAndExitsZero) {
   SigtermUnderLoad(3000);
 }

@@ -19,6 +19,8 @@
 #include <ctime>
 
 #include <cstdio>
+#include <iostream>
+#include <optional>
 
 #include <jpeglib.h>
 
@@ -27,13 +29,16 @@
 #include <opencv2/imgproc.hpp>
 #include <torch/torch.h>
 
-#include "absl/strings/match.h"
+#include "absl/flags/flag.h"
+#include "base/command_line.h"
 #include "bench/bench_util.h"
 #include "model/core/camera_rig.h"
 #include "model/core/config.h"
 #include "server/core/frame_validator.h"
 #include "server/core/jpeg_decoder.h"
 #include "server/core/preprocessor.h"
+
+ABSL_FLAG(int, repeats, 15, "timed runs per measurement (median); at least 1");
 
 namespace mambabev::server {
 namespace {
@@ -191,16 +196,17 @@ void BenchFrame(const std::string& preset, const ModelConfig& config, const Fram
 }
 
 int Main(int argc, char** argv) {
-  int repeats = 15;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (absl::StartsWith(arg, "--repeats=")) {
-      repeats = std::max(1, std::stoi(arg.substr(10)));
-    } else {
-      std::fprintf(stderr, "unknown flag %s\nusage: %s [--repeats=N]\n", arg.c_str(), argv[0]);
-      return 2;
-    }
+  const CommandSpec spec{"mambabev-bench-preprocess",
+                         "  mambabev-bench-preprocess [--repeats=15]\n"
+                         "JPEG decode and frame preprocessing times; one JSON object per line.\n",
+                         FlagsDefinedIn(__FILE__),
+                         {}};
+  ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code =
+          HandleCommandLine(spec, Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
+    return *exit_code;
   }
+  const int repeats = std::max(1, absl::GetFlag(FLAGS_repeats));
   cv::setNumThreads(1);
   at::set_num_threads(1);
   for (const double sigma : {2.5, 1.0}) {

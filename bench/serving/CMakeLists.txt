@@ -2,7 +2,6 @@
 # by side (needs the whole stack, so it is built only without MAMBABEV_MODEL_ONLY).
 find_package(absl REQUIRED)
 add_executable(mambabev-bench-serving serving_bench.cpp)
-target_link_libraries(mambabev-bench-serving PRIVATE mambabev_grpc mambabev_client absl::flags
-                      absl::synchronization
-                      absl::flags_parse absl::str_format)
+target_link_libraries(mambabev-bench-serving PRIVATE mambabev_grpc mambabev_client
+                      mambabev_command_line absl::flags absl::synchronization absl::str_format)
 target_compile_options(mambabev-bench-serving PRIVATE ${MAMBABEV_WARNINGS})

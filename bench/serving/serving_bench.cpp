@@ -27,17 +27,19 @@
 #include <algorithm>
 #include <cstdio>
 #include <deque>
+#include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/barrier.h"
 #include "absl/time/clock.h"
+#include "base/command_line.h"
 #include "client/mambabev_client.h"
 #include "client/scene_stream.h"
 #include "client/synthetic_frame.h"
@@ -374,6 +376,16 @@ int Run() {
 
 int main(int argc, char** argv) {
   mambabev::KeepLargeAllocationsInHeap();  // as the server does
-  absl::ParseCommandLine(argc, argv);
+  const mambabev::CommandSpec spec{
+      "mambabev-bench-serving",
+      "  mambabev-bench-serving [--sessions=1,2,4,8] [--in_flight=1,2] [--frames=16] ...\n"
+      "The server against the bare network, side by side; one JSON object per line.\n",
+      mambabev::FlagsDefinedIn(__FILE__),
+      {}};
+  mambabev::ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = mambabev::HandleCommandLine(
+          spec, mambabev::Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
+    return *exit_code;
+  }
   return mambabev::bench::Run();
 }

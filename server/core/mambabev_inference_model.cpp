@@ -8,6 +8,7 @@
 #include <thread>
 
 #include "absl/strings/str_cat.h"
+#include "model/core/dtype_name.h"
 
 namespace mambabev::server {
 
@@ -36,16 +37,17 @@ Detections OnCpu(const Detections& d) {
 }
 
 absl::StatusOr<torch::ScalarType> ParseDtype(const std::string& name, const torch::Device& device) {
-  if (name == "float32") return torch::kFloat;
-  if (name == "bfloat16") return torch::kBFloat16;
-  if (name == "float16") {
-    if (device.is_cuda()) return torch::kHalf;
+  const std::optional<torch::ScalarType> dtype = DtypeFromName(name);
+  if (!dtype.has_value()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("dtype: \"", name, "\" is not one of ", DtypeNames()));
+  }
+  if (*dtype == torch::kHalf && !device.is_cuda()) {
     return absl::InvalidArgumentError(
         "dtype: float16 needs a CUDA device (this CPU LibTorch has no float16 kernels; bfloat16 runs "
         "on the CPU)");
   }
-  return absl::InvalidArgumentError(
-      absl::StrCat("dtype: \"", name, "\" is not one of float32, float16, bfloat16"));
+  return *dtype;
 }
 
 }  // namespace

@@ -31,5 +31,5 @@ endforeach()
 
 # Per-frame timing of generation, rendering and JPEG encoding (docs/synthetic_scenes.md).
 add_executable(mambabev-synth-bench synth_bench.cpp)
-target_link_libraries(mambabev-synth-bench PRIVATE mambabev_synth)
+target_link_libraries(mambabev-synth-bench PRIVATE mambabev_synth mambabev_command_line absl::flags)
 target_compile_options(mambabev-synth-bench PRIVATE ${MAMBABEV_WARNINGS})

@@ -1,5 +1,7 @@
 // mambabev-synth-bench: time of the synthetic scene generator per frame, on one core.
 //   mambabev-synth-bench [--frames=8] [--width=1600 --height=900] [--objects=40] [--seed=1]
+// The flags are `mambabev-scene synth`'s own (tools/synth/synth_cli.cpp); the bench's defaults
+// differ only in --frames (8) and --seed (1).
 // Prints, per stage, the mean thread CPU time and wall time per frame: world generation (once),
 // RenderFrame (ground truth, lidar counts and 6 camera images) and JPEG encoding (6 images,
 // quality 90).
@@ -7,11 +9,21 @@
 
 #include <chrono>
 #include <cstdio>
+#include <iostream>
+#include <optional>
 #include <string>
 #include <vector>
 
-#include "absl/strings/numbers.h"
+#include "absl/flags/declare.h"
+#include "absl/flags/flag.h"
+#include "base/command_line.h"
 #include "tools/synth/synth_scene.h"
+
+ABSL_DECLARE_FLAG(int, frames);
+ABSL_DECLARE_FLAG(uint64_t, seed);
+ABSL_DECLARE_FLAG(int, width);
+ABSL_DECLARE_FLAG(int, height);
+ABSL_DECLARE_FLAG(int, objects);
 
 namespace {
 
@@ -35,25 +47,24 @@ struct Timer {
 }  // namespace
 
 int main(int argc, char** argv) {
-  mambabev::SynthOptions options;
-  options.frames = 8;
-  options.seed = 1;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    const size_t eq = a.find('=');
-    const std::string key = eq == std::string::npos ? a : a.substr(0, eq);
-    const std::string value = eq == std::string::npos ? "" : a.substr(eq + 1);
-    bool ok = false;
-    if (key == "--frames") ok = absl::SimpleAtoi(value, &options.frames);
-    if (key == "--width") ok = absl::SimpleAtoi(value, &options.width);
-    if (key == "--height") ok = absl::SimpleAtoi(value, &options.height);
-    if (key == "--objects") ok = absl::SimpleAtoi(value, &options.objects);
-    if (key == "--seed") ok = absl::SimpleAtoi(value, &options.seed);
-    if (!ok) {
-      std::fprintf(stderr, "bad argument %s\n", a.c_str());
-      return 2;
-    }
+  const mambabev::CommandSpec spec{
+      "mambabev-synth-bench",
+      "  mambabev-synth-bench [--frames=8] [--width=1600 --height=900] [--objects=40] [--seed=1]\n"
+      "Time per frame of the synthetic scene generator on one core, as a table.\n"
+      "Without --frames / --seed it renders 8 frames of seed 1.\n",
+      {"frames", "seed", "width", "height", "objects"},
+      {}};
+  mambabev::ParsedCommandLine parsed;
+  if (const std::optional<int> exit_code = mambabev::HandleCommandLine(
+          spec, mambabev::Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
+    return *exit_code;
   }
+  mambabev::SynthOptions options;
+  options.frames = parsed.given.count("frames") ? absl::GetFlag(FLAGS_frames) : 8;
+  options.width = absl::GetFlag(FLAGS_width);
+  options.height = absl::GetFlag(FLAGS_height);
+  options.objects = absl::GetFlag(FLAGS_objects);
+  options.seed = parsed.given.count("seed") ? absl::GetFlag(FLAGS_seed) : 1;
   const absl::Status valid = mambabev::ValidateSynthOptions(options);
   if (!valid.ok()) {
     std::fprintf(stderr, "%s\n", std::string(valid.message()).c_str());

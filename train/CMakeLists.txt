@@ -19,7 +19,6 @@ add_library(mambabev_train STATIC
   train_cli.cpp
   trainer.cpp
   training_log.cpp
-  training_scene.cpp
   training_optimizer.cpp
 )
 target_include_directories(mambabev_train PUBLIC ${PROJECT_SOURCE_DIR})

@@ -9,6 +9,11 @@
 namespace mambabev {
 namespace {
 
+static_assert(static_cast<int>(DrivingCommand::kTurnRight) == 0 &&
+                  static_cast<int>(DrivingCommand::kTurnLeft) == 1 &&
+                  static_cast<int>(DrivingCommand::kGoStraight) == 2 && kDrivingCommands == 3,
+              "scene commands must index the planning head's trajectories");
+
 // Index of `name` in the model's class order, or -1.
 int64_t ModelClassIndex(const std::string& name) {
   const auto& names = ClassNames();
@@ -16,7 +21,7 @@ int64_t ModelClassIndex(const std::string& name) {
   return it == names.end() ? -1 : static_cast<int64_t>(it - names.begin());
 }
 
-bool InsideBevRange(const TrainingBox& box, const ModelConfig& config) {
+bool InsideBevRange(const GroundTruthBox& box, const ModelConfig& config) {
   const auto& r = config.pc_range;
   const double x = box.center_ego[0], y = box.center_ego[1];
   return x > r[0] && y > r[1] && x < r[3] && y < r[4];
@@ -25,18 +30,17 @@ bool InsideBevRange(const TrainingBox& box, const ModelConfig& config) {
 float FiniteOrZero(double v) { return std::isfinite(v) ? static_cast<float>(v) : 0.0f; }
 
 // Appends the future's positions minus `origin` (zeros where invalid) and its valid mask.
-void AppendFuture(const std::optional<TrainingFuture>& f, double origin_x, double origin_y,
+void AppendFuture(const std::optional<FutureTrajectory>& f, double origin_x, double origin_y,
                   std::vector<float>* future, std::vector<uint8_t>* valid) {
-  const int num_valid = f.has_value() ? f->num_valid : 0;
-  for (int t = 0; t < kSceneFutureSteps; ++t) {
-    if (t < num_valid) {
-      const std::array<double, 2>& xy = f->xy[static_cast<size_t>(t)];
-      future->push_back(static_cast<float>(xy[0] - origin_x));
-      future->push_back(static_cast<float>(xy[1] - origin_y));
+  for (size_t t = 0; t < static_cast<size_t>(kFutureSteps); ++t) {
+    const bool step_valid = f.has_value() && f->valid[t];
+    if (step_valid) {
+      future->push_back(static_cast<float>(f->xy[t][0] - origin_x));
+      future->push_back(static_cast<float>(f->xy[t][1] - origin_y));
     } else {
       future->insert(future->end(), {0.0f, 0.0f});
     }
-    valid->push_back(t < num_valid ? 1 : 0);
+    valid->push_back(step_valid ? 1 : 0);
   }
 }
 
@@ -50,7 +54,7 @@ TargetCounts& TargetCounts::operator+=(const TargetCounts& other) {
   return *this;
 }
 
-std::array<float, 10> BoxCode(const TrainingBox& box) {
+std::array<float, 10> BoxCode(const GroundTruthBox& box) {
   return {static_cast<float>(box.center_ego[0]),
           static_cast<float>(box.center_ego[1]),
           static_cast<float>(std::log(box.size_wlh[0])),
@@ -63,18 +67,19 @@ std::array<float, 10> BoxCode(const TrainingBox& box) {
           FiniteOrZero(box.velocity_ego[1])};
 }
 
-PlanningTarget MakePlanningTarget(const TrainingFrame& frame) {
+PlanningTarget MakePlanningTarget(const Frame& frame) {
   std::vector<float> future;
   std::vector<uint8_t> valid;
-  AppendFuture(frame.ego_future, 0.0, 0.0, &future, &valid);
+  AppendFuture(frame.ground_truth.has_value() ? frame.ground_truth->ego_future : std::nullopt,
+               0.0, 0.0, &future, &valid);
   PlanningTarget target;
-  target.future = torch::tensor(future, torch::kFloat32).reshape({kSceneFutureSteps, 2});
+  target.future = torch::tensor(future, torch::kFloat32).reshape({kFutureSteps, 2});
   target.valid = torch::tensor(valid, torch::kUInt8).to(torch::kBool);
-  target.command = frame.command;
+  target.command = static_cast<int64_t>(frame.command);
   return target;
 }
 
-absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<TrainingBox>& boxes,
+absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<GroundTruthBox>& boxes,
                                                       const ModelConfig& config,
                                                       TargetCounts* counts) {
   TargetCounts local;
@@ -82,7 +87,7 @@ absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<Training
   std::vector<float> codes, future;
   std::vector<uint8_t> future_valid;
   for (size_t i = 0; i < boxes.size(); ++i) {
-    const TrainingBox& box = boxes[i];
+    const GroundTruthBox& box = boxes[i];
     const int64_t label = ModelClassIndex(box.class_name);
     if (label < 0) {
       return absl::InvalidArgumentError(absl::StrCat("boxes[", i, "].class_name: \"",
@@ -93,7 +98,7 @@ absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<Training
       ++local.out_of_range;
       continue;
     }
-    if (box.num_points == 0) {
+    if (box.NumPoints() == 0) {
       ++local.without_points;
       continue;
     }
@@ -111,9 +116,9 @@ absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<Training
   const auto g = static_cast<int64_t>(labels.size());
   targets.labels = torch::tensor(labels, torch::kInt64).reshape({g});
   targets.codes = torch::tensor(codes, torch::kFloat32).reshape({g, 10});
-  targets.future = torch::tensor(future, torch::kFloat32).reshape({g, kSceneFutureSteps, 2});
+  targets.future = torch::tensor(future, torch::kFloat32).reshape({g, kFutureSteps, 2});
   targets.future_valid =
-      torch::tensor(future_valid, torch::kUInt8).reshape({g, kSceneFutureSteps}).to(torch::kBool);
+      torch::tensor(future_valid, torch::kUInt8).reshape({g, kFutureSteps}).to(torch::kBool);
   return targets;
 }
 

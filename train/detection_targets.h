@@ -18,9 +18,9 @@
 // does.
 //
 // Box futures (end_to_end_loss.h): the box centre's future positions minus its current centre,
-// x and y in the frame's ego frame (m), at kSceneFutureStepS, 2 * kSceneFutureStepS, ...; VAD's
-// agent-centric trajectory targets (tools/data_converter/vad_nuscenes_converter.py, hustvl/VAD).
-// A box without a future has no valid step. Threading: pure functions.
+// x and y in the frame's ego frame (m), at kFutureStepS, 2 * kFutureStepS, ... (scene/scene.h);
+// VAD's agent-centric trajectory targets (tools/data_converter/vad_nuscenes_converter.py,
+// hustvl/VAD). A box without a future has no valid step. Threading: pure functions.
 #pragma once
 
 #include <torch/torch.h>
@@ -31,15 +31,15 @@
 
 #include "absl/status/statusor.h"
 #include "model/core/config.h"
-#include "train/training_scene.h"
+#include "scene/scene.h"
 
 namespace mambabev {
 
 struct DetectionTargets {
   torch::Tensor labels;  // [G] int64, index into ClassNames()
   torch::Tensor codes;   // [G, 10] float32, the box code above
-  torch::Tensor future;        // [G, kSceneFutureSteps, 2] float32: future minus centre (m)
-  torch::Tensor future_valid;  // [G, kSceneFutureSteps] bool, a prefix per box
+  torch::Tensor future;        // [G, kFutureSteps, 2] float32: future minus centre (m)
+  torch::Tensor future_valid;  // [G, kFutureSteps] bool, a prefix per box
 
   int64_t size() const { return labels.size(0); }
 };
@@ -55,21 +55,23 @@ struct TargetCounts {
 };
 
 // Box code of one box from its ego-frame fields (NaN velocity components become 0).
-std::array<float, 10> BoxCode(const TrainingBox& box);
+std::array<float, 10> BoxCode(const GroundTruthBox& box);
 
 // The planning head's target of one frame (VAD's ego_fut_trajs, ego_fut_masks, ego_fut_cmd):
-// the ego's future positions in the frame's ego frame (the ego at the origin now).
+// the ego's future positions in the frame's ego frame (the ego at the origin now), and the
+// frame's command (DrivingCommand's values index the planning head's trajectories).
 struct PlanningTarget {
-  torch::Tensor future;  // [kSceneFutureSteps, 2] float32 (m); 0 where invalid
-  torch::Tensor valid;   // [kSceneFutureSteps] bool, a prefix; none valid without an ego future
+  torch::Tensor future;  // [kFutureSteps, 2] float32 (m); 0 where invalid
+  torch::Tensor valid;   // [kFutureSteps] bool, a prefix; none valid without an ego future
   int64_t command = 2;   // index into the planning head's trajectories (kDrivingCommands order)
 };
 
-PlanningTarget MakePlanningTarget(const TrainingFrame& frame);
+// A frame without ground truth has no ego future, hence no valid step.
+PlanningTarget MakePlanningTarget(const Frame& frame);
 
 // The targets of one frame's boxes, on the CPU. `counts`, when given, receives what the filters
 // did. InvalidArgument naming boxes[i].class_name for a class the model does not know.
-absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<TrainingBox>& boxes,
+absl::StatusOr<DetectionTargets> MakeDetectionTargets(const std::vector<GroundTruthBox>& boxes,
                                                       const ModelConfig& config,
                                                       TargetCounts* counts = nullptr);
 

@@ -8,8 +8,8 @@
 namespace mambabev {
 namespace {
 
-TrainingBox Box(const std::string& name, double x, double y) {
-  TrainingBox b;
+GroundTruthBox Box(const std::string& name, double x, double y) {
+  GroundTruthBox b;
   b.class_name = name;
   b.center_ego = {x, y, 0.8};
   b.size_wlh = {1.9, 4.6, 1.7};
@@ -26,7 +26,7 @@ TEST(DetectionTargetsTest, BoxCodeIsTheHeadsLayout) {
 }
 
 TEST(DetectionTargetsTest, LabelsFollowTheModelsClassOrder) {
-  std::vector<TrainingBox> gt;
+  std::vector<GroundTruthBox> gt;
   gt = {Box("barrier", 1, 1), Box("pedestrian", 2, 2), Box("car", 3, 3)};
   const absl::StatusOr<DetectionTargets> t = MakeDetectionTargets(gt, Preset("small"));
   ASSERT_TRUE(t.ok()) << t.status();
@@ -38,10 +38,11 @@ TEST(DetectionTargetsTest, LabelsFollowTheModelsClassOrder) {
 }
 
 TEST(DetectionTargetsTest, FiltersRangeAndEmptyBoxesAndZeroesUnknownVelocity) {
-  std::vector<TrainingBox> gt;
+  std::vector<GroundTruthBox> gt;
   gt = {Box("car", 51.3, 0.0), Box("car", 0.0, static_cast<double>(-51.2f)), Box("truck", 51.1, -51.1),
               Box("bus", 5.0, 5.0), Box("bicycle", 6.0, 6.0)};
-  gt[3].num_points = 0;
+  gt[3].num_lidar_pts = 0;
+  gt[3].num_radar_pts = 0;
   gt[4].velocity_ego = {std::numeric_limits<double>::quiet_NaN(),
                               std::numeric_limits<double>::quiet_NaN()};
   TargetCounts counts;
@@ -59,7 +60,7 @@ TEST(DetectionTargetsTest, FiltersRangeAndEmptyBoxesAndZeroesUnknownVelocity) {
 }
 
 TEST(DetectionTargetsTest, UnknownClassIsAnError) {
-  std::vector<TrainingBox> gt;
+  std::vector<GroundTruthBox> gt;
   gt = {Box("car", 1, 1), Box("vehicle.car", 1, 1)};
   const absl::StatusOr<DetectionTargets> t = MakeDetectionTargets(gt, Preset("small"));
   ASSERT_EQ(t.status().code(), absl::StatusCode::kInvalidArgument);
@@ -67,15 +68,15 @@ TEST(DetectionTargetsTest, UnknownClassIsAnError) {
 }
 
 TEST(DetectionTargetsTest, FuturesAreRelativeToTheBoxCentreWithTheirValidPrefix) {
-  TrainingBox moving = Box("car", 10.0, -2.0);
-  moving.future = TrainingFuture{};
+  GroundTruthBox moving = Box("car", 10.0, -2.0);
+  moving.future = FutureTrajectory{};
   moving.future->xy[0] = {11.0, -2.5};
   moving.future->xy[1] = {12.5, -3.0};
-  moving.future->num_valid = 2;
+  moving.future->valid[0] = moving.future->valid[1] = true;
   const absl::StatusOr<DetectionTargets> t =
       MakeDetectionTargets({moving, Box("barrier", 1, 1)}, Preset("small"));
   ASSERT_TRUE(t.ok()) << t.status();
-  ASSERT_EQ(t->future.sizes(), (std::vector<int64_t>{2, kSceneFutureSteps, 2}));
+  ASSERT_EQ(t->future.sizes(), (std::vector<int64_t>{2, kFutureSteps, 2}));
   EXPECT_TRUE(torch::allclose(t->future[0].narrow(0, 0, 2), torch::tensor({{1.0f, -0.5f}, {2.5f, -1.0f}})));
   EXPECT_EQ(t->future_valid[0].sum().item<int64_t>(), 2);
   EXPECT_TRUE(t->future_valid[0][1].item<bool>());
@@ -84,16 +85,19 @@ TEST(DetectionTargetsTest, FuturesAreRelativeToTheBoxCentreWithTheirValidPrefix)
 }
 
 TEST(DetectionTargetsTest, PlanningTargetIsTheEgoFutureAndTheCommand) {
-  TrainingFrame frame;
-  frame.command = 1;
-  EXPECT_EQ(MakePlanningTarget(frame).valid.sum().item<int64_t>(), 0);
-  frame.ego_future = TrainingFuture{};
-  for (int k = 0; k < kSceneFutureSteps; ++k)
-    frame.ego_future->xy[static_cast<size_t>(k)] = {2.0 * (k + 1), 0.1 * k};
-  frame.ego_future->num_valid = kSceneFutureSteps;
+  Frame frame;
+  frame.command = DrivingCommand::kTurnLeft;
+  EXPECT_EQ(MakePlanningTarget(frame).valid.sum().item<int64_t>(), 0);  // no ground truth
+  frame.ground_truth.emplace();
+  EXPECT_EQ(MakePlanningTarget(frame).valid.sum().item<int64_t>(), 0);  // no ego future
+  FutureTrajectory& ego = frame.ground_truth->ego_future.emplace();
+  for (size_t k = 0; k < static_cast<size_t>(kFutureSteps); ++k) {
+    ego.xy[k] = {2.0 * static_cast<double>(k + 1), 0.1 * static_cast<double>(k)};
+    ego.valid[k] = true;
+  }
   const PlanningTarget target = MakePlanningTarget(frame);
   EXPECT_EQ(target.command, 1);
-  EXPECT_EQ(target.valid.sum().item<int64_t>(), kSceneFutureSteps);
+  EXPECT_EQ(target.valid.sum().item<int64_t>(), kFutureSteps);
   EXPECT_TRUE(torch::allclose(target.future[5], torch::tensor({12.0f, 0.5f})));
 }
 

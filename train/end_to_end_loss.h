@@ -11,7 +11,7 @@
 // queries the motion loss supervises; with motion_agents() == num_queries (small-e2e) it is every
 // query, as in VAD, whose heads read all queries.
 //
-// Frames and units: x, y in the current ego frame, metres; steps kSceneFutureStepS apart. A
+// Frames and units: x, y in the current ego frame, metres; steps kFutureStepS apart. A
 // trajectory's per-step offsets are its positions minus the previous ones (the first minus 0):
 // VAD regresses and compares those (its targets are per-step offsets,
 // tools/data_converter/vad_nuscenes_converter.py).

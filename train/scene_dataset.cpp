@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "base/status_macros.h"
+#include "scene/scene_io.h"
 
 namespace mambabev {
 namespace {
@@ -37,17 +38,21 @@ absl::StatusOr<server::ImageEncoding> EncodingOf(const std::string& bytes, const
   return absl::InvalidArgumentError(absl::StrCat(path, ": neither a JPEG nor a PNG file"));
 }
 
-absl::StatusOr<server::FrameRequest> RequestOf(const TrainingFrame& frame) {
+// The frame as the streaming client sends it (client/scene/scene_frames.cpp): the yaw rate as
+// rotation_rate z, image paths joined to the scene directory.
+absl::StatusOr<server::FrameRequest> RequestOf(const Frame& frame, const std::string& dir) {
   server::FrameRequest request;
   request.session_id = "train";
   request.timestamp_us = frame.timestamp_us;
   request.ego_pose = frame.ego_pose;
-  request.can = frame.can;
-  for (const TrainingCamera& c : frame.cameras) {
+  request.can = CanSignals{frame.can.velocity_mps, frame.can.acceleration_mps2,
+                           {0.0, 0.0, frame.can.yaw_rate_radps}};
+  for (const CameraFrame& c : frame.cameras) {
+    const std::string file = dir + "/" + c.image_path;
     server::CameraInput camera;
     camera.name = c.name;
-    MAMBABEV_ASSIGN_OR_RETURN(camera.data, ReadFileBytes(c.image_file));
-    MAMBABEV_ASSIGN_OR_RETURN(camera.encoding, EncodingOf(camera.data, c.image_file));
+    MAMBABEV_ASSIGN_OR_RETURN(camera.data, ReadFileBytes(file));
+    MAMBABEV_ASSIGN_OR_RETURN(camera.encoding, EncodingOf(camera.data, file));
     camera.width = c.width;
     camera.height = c.height;
     camera.intrinsics = c.intrinsics;
@@ -90,9 +95,14 @@ absl::StatusOr<std::unique_ptr<SceneDataset>> SceneDataset::Open(
   std::unique_ptr<SceneDataset> dataset(
       new SceneDataset(config, std::move(validator), std::move(preprocessor)));
 
-  MAMBABEV_ASSIGN_OR_RETURN(std::vector<TrainingScene> scenes, ReadTrainingScenes(paths));
-  for (TrainingScene& scene : scenes) {
-    MAMBABEV_RETURN_IF_ERROR(dataset->AddScene(std::move(scene)));
+  MAMBABEV_ASSIGN_OR_RETURN(std::vector<std::string> dirs, FindSceneDirs(paths));
+  std::vector<Scene> scenes;
+  for (const std::string& dir : dirs) {
+    MAMBABEV_ASSIGN_OR_RETURN(Scene scene, ReadScene(dir));
+    scenes.push_back(std::move(scene));
+  }
+  for (size_t s = 0; s < scenes.size(); ++s) {
+    MAMBABEV_RETURN_IF_ERROR(dataset->AddScene(std::move(dirs[s]), std::move(scenes[s])));
   }
   if (dataset->samples_.empty()) {
     return absl::FailedPreconditionError(
@@ -101,22 +111,22 @@ absl::StatusOr<std::unique_ptr<SceneDataset>> SceneDataset::Open(
   return dataset;
 }
 
-absl::Status SceneDataset::AddScene(TrainingScene scene) {
+absl::Status SceneDataset::AddScene(std::string dir, Scene scene) {
   const size_t index = scenes_.size();
   const int64_t samples_before = counts_.samples;
   ++counts_.scenes;
   for (size_t f = 0; f < scene.frames.size(); ++f) {
     ++counts_.frames;
-    const TrainingFrame& frame = scene.frames[f];
-    if (!frame.boxes.has_value()) {
+    const Frame& frame = scene.frames[f];
+    if (!frame.ground_truth.has_value()) {
       ++counts_.frames_without_ground_truth;
       continue;
     }
     TargetCounts box_counts;
     absl::StatusOr<DetectionTargets> targets =
-        MakeDetectionTargets(*frame.boxes, config_, &box_counts);
+        MakeDetectionTargets(frame.ground_truth->boxes, config_, &box_counts);
     if (!targets.ok()) {
-      return absl::InvalidArgumentError(absl::StrCat(FrameName(scene.dir, f), ": ground_truth.",
+      return absl::InvalidArgumentError(absl::StrCat(FrameName(dir, f), ": ground_truth.",
                                                      targets.status().message()));
     }
     counts_.boxes += box_counts;
@@ -130,6 +140,7 @@ absl::Status SceneDataset::AddScene(TrainingScene scene) {
     ++counts_.samples;
   }
   if (counts_.samples == samples_before) ++counts_.scenes_without_samples;
+  scene_dirs_.push_back(std::move(dir));
   scenes_.push_back(std::move(scene));
   return absl::OkStatus();
 }
@@ -164,11 +175,11 @@ std::vector<size_t> SceneDataset::QueueFrames(const SampleRef& sample, int64_t q
 
 absl::StatusOr<FrameInput> SceneDataset::LoadFrame(size_t scene, size_t frame,
                                                    std::optional<size_t> previous) const {
-  const TrainingFrame& f = scenes_[scene].frames[frame];
+  const Frame& f = scenes_[scene].frames[frame];
   const auto fail = [&](const absl::Status& status) {
     return absl::Status(status.code(), absl::StrCat(Describe(scene, frame), ": ", status.message()));
   };
-  absl::StatusOr<server::FrameRequest> request = RequestOf(f);
+  absl::StatusOr<server::FrameRequest> request = RequestOf(f, scene_dirs_[scene]);
   if (!request.ok()) return fail(request.status());
   if (absl::Status s = validator_.Validate(*request); !s.ok()) return fail(s);
   absl::StatusOr<server::PreprocessedFrame> pre = preprocessor_.Run(*request);
@@ -180,7 +191,7 @@ absl::StatusOr<FrameInput> SceneDataset::LoadFrame(size_t scene, size_t frame,
   const Pose* previous_pose =
       previous.has_value() ? &scenes_[scene].frames[*previous].ego_pose : nullptr;
   if (previous_pose != nullptr) input.cur_to_prev = CurrentToPrevious(*previous_pose, f.ego_pose);
-  input.can_bus = CanBusVector(f.ego_pose, previous_pose, f.can);
+  input.can_bus = CanBusVector(f.ego_pose, previous_pose, *request->can);
   return input;
 }
 
@@ -208,7 +219,7 @@ BatchInput StackFrames(const std::vector<FrameInput>& frames, const std::vector<
 }
 
 std::string SceneDataset::Describe(size_t scene, size_t frame) const {
-  return FrameName(scenes_[scene].dir, frame);
+  return FrameName(scene_dirs_[scene], frame);
 }
 
 }  // namespace mambabev

@@ -36,10 +36,10 @@
 #include "model/core/config.h"
 #include "model/core/ego_motion.h"
 #include "model/mambabev.h"
+#include "scene/scene.h"
 #include "server/core/frame_validator.h"
 #include "server/core/preprocessor.h"
 #include "train/detection_targets.h"
-#include "train/training_scene.h"
 
 namespace mambabev {
 
@@ -77,8 +77,10 @@ struct DatasetCounts {
 
 class SceneDataset {
  public:
-  // Reads the scenes (ReadTrainingScenes: NotFound naming the file for a missing image). FailedPrecondition when no frame is a sample (the
-  // message gives the counts). InvalidArgument for a config the server's preprocessing rejects.
+  // FindSceneDirs over `paths`, then ReadScene of each with its images checked: NotFound naming
+  // the file for a missing image, InvalidArgument for a malformed manifest (the reader's
+  // message). FailedPrecondition when no frame is a sample (the message gives the counts).
+  // InvalidArgument for a config the server's preprocessing rejects.
   static absl::StatusOr<std::unique_ptr<SceneDataset>> Open(const std::vector<std::string>& paths,
                                                             const ModelConfig& config);
 
@@ -109,12 +111,13 @@ class SceneDataset {
   SceneDataset(const ModelConfig& config, server::FrameValidator validator,
                server::Preprocessor preprocessor)
       : config_(config), validator_(std::move(validator)), preprocessor_(std::move(preprocessor)) {}
-  absl::Status AddScene(TrainingScene scene);
+  absl::Status AddScene(std::string dir, Scene scene);
 
   ModelConfig config_;
   server::FrameValidator validator_;
   server::Preprocessor preprocessor_;
-  std::vector<TrainingScene> scenes_;
+  std::vector<std::string> scene_dirs_;  // per scene, as FindSceneDirs named it
+  std::vector<Scene> scenes_;
   std::vector<SampleRef> samples_;
   std::vector<DetectionTargets> targets_;  // per sample
   std::vector<PlanningTarget> planning_targets_;  // per sample

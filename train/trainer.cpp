@@ -48,9 +48,9 @@ std::string TrainerOptions::Problem() const {
   if (autocast != torch::kFloat32 && autocast != torch::kBFloat16)
     return absl::StrCat("autocast must be float32 or bfloat16; was ", c10::toString(autocast));
   if ((model.motion_head || model.planning_head) &&
-      (model.future_steps != kSceneFutureSteps || model.future_step_s != kSceneFutureStepS)) {
+      (model.future_steps != kFutureSteps || model.future_step_s != kFutureStepS)) {
     return absl::StrCat("the motion and planning heads train on scene futures of ",
-                        kSceneFutureSteps, " steps of ", kSceneFutureStepS,
+                        kFutureSteps, " steps of ", kFutureStepS,
                         " s; the config has future_steps ", model.future_steps,
                         " and future_step_s ", model.future_step_s);
   }

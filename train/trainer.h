@@ -72,8 +72,8 @@ struct TrainerOptions {
   int64_t max_skipped_steps = 10;
 
   // "" when valid, else the first problem ("batch must be positive; was 0"). With an end-to-end
-  // head, the config's future steps must be the scene format's (kSceneFutureSteps at
-  // kSceneFutureStepS).
+  // head, the config's future steps must be the scene format's (kFutureSteps at kFutureStepS,
+  // scene/scene.h).
   std::string Problem() const;
 };
 

@@ -79,15 +79,16 @@ class TrainerTest : public ::testing::Test {
     return losses;
   }
 
-  // Runs mambabev-train on scene "one" with `flag` added, expects the usage exit code and returns
-  // what it wrote to its error stream.
-  static std::string UsageErrorFor(const std::string& flag) {
+  // Runs mambabev-train on scene "one" with `flag` added and expects the usage exit code and
+  // `message` in what it wrote to its error stream.
+  static void ExpectUsageError(const std::string& flag, const std::string& message) {
     std::ostringstream ignored, usage;
     EXPECT_EQ(RunTrainCli({"--scenes=" + (root_ / "one").string(),
                            "--out=" + (root_ / "refused_run").string(), flag},
                           ignored, usage, /*terminal=*/false),
-              kTrainExitBadInput);
-    return usage.str();
+              kTrainExitBadInput)
+        << flag;
+    EXPECT_NE(usage.str().find(message), std::string::npos) << flag << ": " << usage.str();
   }
 
   // A copy of scene `name` (manifest and images) under the name `copy`.
@@ -186,10 +187,7 @@ TEST_F(TrainerTest, BFloat16AutocastTracksFloat32AndStillLearns) {
 }
 
 TEST_F(TrainerTest, CommandLineRefusesAnAutocastTypeItCannotRun) {
-  const std::string usage = UsageErrorFor("--autocast=float16");
-  EXPECT_NE(usage.find("--autocast must be float32 or bfloat16; was \"float16\""),
-            std::string::npos)
-      << usage;
+  ExpectUsageError("--autocast=float16", "--autocast must be float32 or bfloat16; was \"float16\"");
 }
 
 TEST_F(TrainerTest, EndToEndHeadsNeedTheSceneFutureSteps) {
@@ -293,10 +291,8 @@ TEST_F(TrainerTest, WithoutTemporalFusionNoHistoryFrameRunsAndTheQueueLengthChan
 }
 
 TEST_F(TrainerTest, CommandLineRefusesAnUnknownQueueChoice) {
-  const std::string usage = UsageErrorFor("--queue_frames=newest");
-  EXPECT_NE(usage.find("--queue_frames must be drop_one or latest; was \"newest\""),
-            std::string::npos)
-      << usage;
+  ExpectUsageError("--queue_frames=newest",
+                   "--queue_frames must be drop_one or latest; was \"newest\"");
 }
 
 TEST_F(TrainerTest, HeldOutEvaluationIsRepeatableAndChangesNoTrainingStep) {

@@ -14,12 +14,12 @@
 
 #include "absl/time/clock.h"
 #include "model/core/weights.h"
+#include "scene/scene_io.h"
 #include "server/core/model_loader.h"
 #include "tests/server_process.h"
 #include "tests/test_server.h"
 #include "tools/eval/detection_eval.h"
 #include "tools/eval/detection_input.h"
-#include "scene/scene_io.h"
 #include "tools/synth/synth_cli.h"
 
 namespace mambabev {
@@ -49,7 +49,7 @@ TEST(DefaultModelTest, ServerWithoutModelFlagsDetectsTheObjectsOfAnUnseenScene) 
   while (absl::Now() < deadline && !client->CheckHealth().value_or(false))
     absl::SleepFor(absl::Milliseconds(100));
   const v1::ModelInfo info = client->GetModelInfo().value();
-  EXPECT_EQ(info.preset(), "small");
+  EXPECT_EQ(info.preset(), "small-stride8-bev50");
   EXPECT_FALSE(info.random_weights());
   EXPECT_EQ(info.weights_id(),
             FileSha256(server::DefaultModelDir() + "/model.safetensors"));

@@ -14,7 +14,9 @@
 namespace mambabev::server {
 
 struct ModelInfo {
-  std::string preset;                    // ModelConfig::name
+  // ModelConfig::name: a preset's ("small"), or a config file's own; the built-in trained model
+  // (model/default/config.json) is "small-stride8-bev50".
+  std::string preset;
   std::vector<std::string> class_names;  // the model's output order
   int64_t bev_h = 0;                     // cells along y
   int64_t bev_w = 0;                     // cells along x

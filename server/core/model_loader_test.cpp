@@ -56,7 +56,7 @@ TEST(ModelLoaderTest, ModelDirectoryLoadsItsConfigAndWeights) {
   o.preset = "tiny";  // ignored with a model directory
   absl::StatusOr<LoadedModel> loaded = LoadModel(o);
   ASSERT_TRUE(loaded.ok()) << loaded.status();
-  EXPECT_EQ(loaded->config.name, "small");
+  EXPECT_EQ(loaded->config.name, "small-stride8-bev50");
   EXPECT_EQ(loaded->weights_identity, FileSha256(DefaultModelDir() + "/model.safetensors"));
 
   o.model_dir = TempPath("no_model");

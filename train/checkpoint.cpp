@@ -45,7 +45,7 @@ absl::Status SaveCheckpoint(const std::string& dir, const torch::nn::Module& mod
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) return absl::InternalError(absl::StrCat("cannot create ", dir, ": ", ec.message()));
-  const std::string config_json = ConfigToJson(config).Dump(/*indent=*/2);
+  const std::string config_json = ConfigToJson(config).dump(/*indent=*/2);
   try {
     SaveModule(model, dir + "/" + kModelFile,
                {{"model_config", config_json}, {"iteration", std::to_string(state.iteration)}});

@@ -2,6 +2,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <iterator>
 #include <limits>
@@ -12,6 +13,8 @@
 
 namespace mambabev {
 namespace {
+
+using Json = nlohmann::ordered_json;
 
 // ---- The field list, shared by reader and writer ----------------------------------------------
 
@@ -103,87 +106,89 @@ const EnumNames<ScanPath>& NamesOf(ScanPath) {
   throw ConfigError(path + ": " + detail);
 }
 
-[[noreturn]] void WrongType(const std::string& path, const char* expected, const json::Value& v) {
-  FieldError(path, std::string("expected ") + expected + ", got " + json::TypeName(v.type()));
+[[noreturn]] void WrongType(const std::string& path, const char* expected, const Json& v) {
+  FieldError(path, std::string("expected ") + expected + ", got " + JsonTypeName(v));
 }
 
-int64_t ReadInt(const json::Value& v, const std::string& path) {
-  if (!v.is_integer()) WrongType(path, "integer", v);
-  return v.AsInt();
+int64_t ReadInt(const Json& v, const std::string& path) {
+  if (!v.is_number_integer()) WrongType(path, "integer", v);
+  // ParseStrictJson makes such a literal a double; a value built in code may still hold one.
+  if (v.is_number_unsigned() &&
+      v.get<uint64_t>() > static_cast<uint64_t>(std::numeric_limits<int64_t>::max()))
+    FieldError(path, "expected an integer within int64 range, got " + v.dump());
+  return v.get<int64_t>();
 }
 
-float ReadFloat(const json::Value& v, const std::string& path) {
+float ReadFloat(const Json& v, const std::string& path) {
   if (!v.is_number()) WrongType(path, "number", v);
-  const double d = v.AsDouble();
+  const double d = v.get<double>();
   if (std::fabs(d) > std::numeric_limits<float>::max())
-    FieldError(path, "expected a number within float range, got " + v.Dump());
+    FieldError(path, "expected a number within float range, got " + v.dump());
   return static_cast<float>(d);
 }
 
 // Reads the members of one JSON object into a struct through VisitFields / VisitMambaFields.
 class Reader {
  public:
-  Reader(const json::Value& object, std::string prefix)
+  Reader(const Json& object, std::string prefix)
       : object_(object), prefix_(std::move(prefix)) {}
 
   void Field(const char* name, int64_t& out) {
-    if (const json::Value* v = Get(name)) out = ReadInt(*v, Path(name));
+    if (const Json* v = Get(name)) out = ReadInt(*v, Path(name));
   }
   void Field(const char* name, float& out) {
-    if (const json::Value* v = Get(name)) out = ReadFloat(*v, Path(name));
+    if (const Json* v = Get(name)) out = ReadFloat(*v, Path(name));
   }
   void Field(const char* name, bool& out) {
-    if (const json::Value* v = Get(name)) {
-      if (!v->is_bool()) WrongType(Path(name), "bool", *v);
-      out = v->AsBool();
+    if (const Json* v = Get(name)) {
+      if (!v->is_boolean()) WrongType(Path(name), "bool", *v);
+      out = v->get<bool>();
     }
   }
   void Field(const char* name, std::string& out) {
-    if (const json::Value* v = Get(name)) {
+    if (const Json* v = Get(name)) {
       if (!v->is_string()) WrongType(Path(name), "string", *v);
-      out = v->AsString();
+      out = v->get<std::string>();
     }
   }
   template <size_t N>
   void Field(const char* name, std::array<float, N>& out) {
-    const json::Value* v = Get(name);
+    const Json* v = Get(name);
     if (!v) return;
     const std::string path = Path(name);
     const std::string expected = "array of " + std::to_string(N) + " numbers";
     if (!v->is_array()) WrongType(path, expected.c_str(), *v);
-    if (v->AsArray().size() != N)
-      FieldError(path, "expected " + expected + ", got " + std::to_string(v->AsArray().size()) +
-                           " elements");
-    for (size_t i = 0; i < N; ++i) out[i] = ReadFloat(v->AsArray()[i], Element(path, i));
+    if (v->size() != N)
+      FieldError(path, "expected " + expected + ", got " + std::to_string(v->size()) + " elements");
+    for (size_t i = 0; i < N; ++i) out[i] = ReadFloat((*v)[i], Element(path, i));
   }
   void Field(const char* name, std::vector<int64_t>& out) {
-    const json::Value* v = Get(name);
+    const Json* v = Get(name);
     if (!v) return;
     const std::string path = Path(name);
     if (!v->is_array()) WrongType(path, "array of integers", *v);
     std::vector<int64_t> values;
-    for (size_t i = 0; i < v->AsArray().size(); ++i)
-      values.push_back(ReadInt(v->AsArray()[i], Element(path, i)));
+    for (size_t i = 0; i < v->size(); ++i) values.push_back(ReadInt((*v)[i], Element(path, i)));
     out = std::move(values);
   }
   template <typename E, typename = std::enable_if_t<std::is_enum_v<E>>>
   void Field(const char* name, E& out) {
-    const json::Value* v = Get(name);
+    const Json* v = Get(name);
     if (!v) return;
     std::string choices;
     for (const auto& [value, spelling] : NamesOf(E{})) {
       choices += (choices.empty() ? "" : ", ") + std::string(spelling);
-      if (v->is_string() && v->AsString() == spelling) {
+      if (v->is_string() && v->get_ref<const std::string&>() == spelling) {
         out = value;
         return;
       }
     }
     const std::string got =
-        v->is_string() ? "\"" + v->AsString() + "\"" : json::TypeName(v->type());
+        v->is_string() ? "\"" + v->get<std::string>() + "\"" : JsonTypeName(*v);
     FieldError(Path(name), "expected one of {" + choices + "}, got " + got);
   }
   void Nested(const char* name, Mamba2Config& out) {
-    const json::Value* v = Get(name);
+    const Json* v = Get(name);
     if (!v) return;
     if (!v->is_object()) WrongType(Path(name), "object", *v);
     Reader nested(*v, Path(name) + ".");
@@ -193,21 +198,23 @@ class Reader {
 
   // Throws for the first member that no Field()/Nested() call named and that is not in `extra`.
   void RefuseUnknown(const std::set<std::string>& extra) const {
-    for (const auto& [key, unused] : object_.AsObject())
-      if (!known_.count(key) && !extra.count(key)) FieldError(prefix_ + key, "unknown field");
+    for (auto it = object_.begin(); it != object_.end(); ++it)
+      if (!known_.count(it.key()) && !extra.count(it.key()))
+        FieldError(prefix_ + it.key(), "unknown field");
   }
 
  private:
-  const json::Value* Get(const char* name) {
+  const Json* Get(const char* name) {
     known_.insert(name);
-    return object_.Find(name);
+    const auto it = object_.find(name);
+    return it == object_.end() ? nullptr : &*it;
   }
   std::string Path(const char* name) const { return prefix_ + name; }
   static std::string Element(const std::string& path, size_t i) {
     return path + "[" + std::to_string(i) + "]";
   }
 
-  const json::Value& object_;
+  const Json& object_;
   std::string prefix_;
   std::set<std::string> known_;
 };
@@ -226,46 +233,52 @@ double ShortestDouble(float f) {
 
 class Writer {
  public:
-  void Field(const char* name, int64_t v) { out_.Set(name, v); }
-  void Field(const char* name, float v) { out_.Set(name, ShortestDouble(v)); }
-  void Field(const char* name, bool v) { out_.Set(name, v); }
-  void Field(const char* name, const std::string& v) { out_.Set(name, v); }
+  explicit Writer(std::string prefix = "") : prefix_(std::move(prefix)) {}
+
+  void Field(const char* name, int64_t v) { out_[name] = v; }
+  void Field(const char* name, float v) { out_[name] = Finite(name, v); }
+  void Field(const char* name, bool v) { out_[name] = v; }
+  void Field(const char* name, const std::string& v) { out_[name] = v; }
   template <size_t N>
   void Field(const char* name, const std::array<float, N>& v) {
-    json::Value a = json::Value::EmptyArray();
-    for (float f : v) a.Append(ShortestDouble(f));
-    out_.Set(name, std::move(a));
+    Json a = Json::array();
+    for (float f : v) a.push_back(Finite(name, f));
+    out_[name] = std::move(a);
   }
-  void Field(const char* name, const std::vector<int64_t>& v) {
-    json::Value a = json::Value::EmptyArray();
-    for (int64_t i : v) a.Append(i);
-    out_.Set(name, std::move(a));
-  }
+  void Field(const char* name, const std::vector<int64_t>& v) { out_[name] = Json(v); }
   template <typename E, typename = std::enable_if_t<std::is_enum_v<E>>>
   void Field(const char* name, E v) {
     for (const auto& [value, spelling] : NamesOf(E{}))
-      if (value == v) out_.Set(name, spelling);
+      if (value == v) out_[name] = spelling;
   }
   void Nested(const char* name, const Mamba2Config& m) {
-    Writer nested;
+    Writer nested(prefix_ + name + ".");
     VisitMambaFields(m, nested);
-    out_.Set(name, std::move(nested.out_));
+    out_[name] = nested.Take();
   }
 
-  json::Value Take() { return std::move(out_); }
+  Json Take() { return std::move(out_); }
 
  private:
-  json::Value out_ = json::Value::EmptyObject();
+  // JSON has no NaN or infinity (nlohmann would write null, which reads back as a type error).
+  double Finite(const char* name, float v) const {
+    if (!std::isfinite(v))
+      FieldError(prefix_ + name, "cannot write a non-finite number (" + std::to_string(v) + ")");
+    return ShortestDouble(v);
+  }
+
+  std::string prefix_;
+  Json out_ = Json::object();
 };
 
 }  // namespace
 
-ModelConfig ConfigFromJson(const json::Value& value) {
+ModelConfig ConfigFromJson(const Json& value) {
   if (!value.is_object()) WrongType("config", "object", value);
   ModelConfig config;
-  if (const json::Value* preset = value.Find("preset")) {
+  if (const auto preset = value.find("preset"); preset != value.end()) {
     if (!preset->is_string()) WrongType("preset", "string", *preset);
-    config = Preset(preset->AsString());
+    config = Preset(preset->get<std::string>());
   }
   Reader reader(value, "");
   VisitFields(config, reader);
@@ -279,15 +292,15 @@ ModelConfig ConfigFromFile(const std::string& path) {
   if (!in) throw ConfigError(path + ": cannot open");
   const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   try {
-    return ConfigFromJson(json::Parse(text));
-  } catch (const json::ParseError& e) {
+    return ConfigFromJson(ParseStrictJson<Json>(text));
+  } catch (const JsonParseError& e) {
     throw ConfigError(path + ": " + e.what());
   } catch (const ConfigError& e) {
     throw ConfigError(path + ": " + e.what());
   }
 }
 
-json::Value ConfigToJson(const ModelConfig& config) {
+Json ConfigToJson(const ModelConfig& config) {
   Writer writer;
   VisitFields(config, writer);
   return writer.Take();

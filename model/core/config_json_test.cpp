@@ -4,10 +4,15 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <string>
 
 namespace mambabev {
 namespace {
+
+using Json = nlohmann::ordered_json;
+
+Json Parse(const std::string& text) { return ParseStrictJson<Json>(text); }
 
 #define EXPECT_CONTAINS(text, part) \
   EXPECT_NE(std::string(text).find(part), std::string::npos) << "in: " << (text)
@@ -123,7 +128,7 @@ ModelConfig EveryFieldChanged() {
 
 std::string ErrorOf(const std::string& text) {
   try {
-    ConfigFromJson(json::Parse(text));
+    ConfigFromJson(Parse(text));
   } catch (const ConfigError& e) {
     return e.what();
   }
@@ -135,22 +140,22 @@ TEST(ConfigJsonTest, EveryPresetRoundTrips) {
   for (const std::string& name : PresetNames()) {
     SCOPED_TRACE(name);
     const ModelConfig preset = Preset(name);
-    const json::Value j = ConfigToJson(preset);
+    const Json j = ConfigToJson(preset);
     ExpectSameConfig(ConfigFromJson(j), preset);
-    ExpectSameConfig(ConfigFromJson(json::Parse(j.Dump(2))), preset);  // through text
+    ExpectSameConfig(ConfigFromJson(Parse(j.dump(2))), preset);  // through text
     EXPECT_EQ(ConfigToJson(ConfigFromJson(j)), j);
   }
 }
 
 TEST(ConfigJsonTest, EveryFieldRoundTrips) {
   const ModelConfig c = EveryFieldChanged();
-  ExpectSameConfig(ConfigFromJson(json::Parse(ConfigToJson(c).Dump())), c);
+  ExpectSameConfig(ConfigFromJson(Parse(ConfigToJson(c).dump())), c);
 }
 
 TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
-  const json::Value j = ConfigToJson(EveryFieldChanged());
+  const Json j = ConfigToJson(EveryFieldChanged());
   std::vector<std::string> keys;
-  for (const auto& [key, unused] : j.AsObject()) keys.push_back(key);
+  for (auto it = j.begin(); it != j.end(); ++it) keys.push_back(it.key());
   // clang-format off
   const std::vector<std::string> expected = {
       "name", "num_cameras", "image_height", "image_width", "content_height", "content_width",
@@ -163,17 +168,33 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
       "planning_head", "motion_modes", "future_steps", "future_step_s"};
   // clang-format on
   EXPECT_EQ(keys, expected);
-  EXPECT_EQ(j.Find("mamba")->Dump(),
+  EXPECT_EQ(j.at("mamba").dump(),
             R"({"d_state":32,"d_conv":3,"expand":3,"headdim":32,"ngroups":3,"chunk_size":128,)"
             R"("scan":"chunked"})");
-  EXPECT_EQ(j.Find("fusion")->AsString(), "concat");
-  EXPECT_EQ(j.Find("query_interaction")->AsString(), "self_attention");
-  EXPECT_EQ(j.Find("dropout")->Dump(), "0.2");  // shortest form of 0.2f
-  EXPECT_EQ(j.Find("image_mean")->Dump(), "[1.5,2.25,0.1]");
+  EXPECT_EQ(j.at("fusion").get<std::string>(), "concat");
+  EXPECT_EQ(j.at("query_interaction").get<std::string>(), "self_attention");
+  EXPECT_EQ(j.at("dropout").dump(), "0.2");  // shortest form of 0.2f
+  EXPECT_EQ(j.at("image_mean").dump(), "[1.5,2.25,0.1]");
+  EXPECT_EQ(j.at("pc_range").dump(), "[-40.5,-30.25,-4.0,40.5,30.25,2.0]");  // floats stay floats
+}
+
+TEST(ConfigJsonTest, RefusesToWriteANonFiniteFloat) {
+  ModelConfig c;
+  c.dropout = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THROW(ConfigToJson(c), ConfigError);
+  c.dropout = 0.1f;
+  c.image_std[2] = std::numeric_limits<float>::infinity();
+  try {
+    ConfigToJson(c);
+    FAIL() << "wrote infinity";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("image_std: cannot write a non-finite number", 0), 0u)
+        << e.what();
+  }
 }
 
 TEST(ConfigJsonTest, PresetIsTheBaseAndFieldsOverride) {
-  const ModelConfig c = ConfigFromJson(json::Parse(R"({
+  const ModelConfig c = ConfigFromJson(Parse(R"({
     "preset": "small", "bev_h": 10, "bev_w": 12, "dropout": 0,
     "fusion": "concat", "mamba": {"d_state": 8, "scan": "sequential"}})"));
   const ModelConfig small = Preset("small");
@@ -186,8 +207,8 @@ TEST(ConfigJsonTest, PresetIsTheBaseAndFieldsOverride) {
   EXPECT_EQ(c.mamba.scan, ScanPath::kSequential);
   EXPECT_EQ(c.mamba.headdim, small.mamba.headdim);
   EXPECT_EQ(c.embed_dims, small.embed_dims);
-  EXPECT_EQ(ConfigFromJson(json::Parse("{}")).bev_h, Preset("tiny").bev_h);
-  EXPECT_EQ(ConfigFromJson(json::Parse(R"({"preset": "base", "name": "mine"})")).name, "mine");
+  EXPECT_EQ(ConfigFromJson(Parse("{}")).bev_h, Preset("tiny").bev_h);
+  EXPECT_EQ(ConfigFromJson(Parse(R"({"preset": "base", "name": "mine"})")).name, "mine");
 }
 
 TEST(ConfigTest, EndToEndPresetsAreTheDetectionPresetsWithBothHeads) {
@@ -231,6 +252,9 @@ TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"preset": 3})"), "preset: expected string, got integer");
   EXPECT_CONTAINS(ErrorOf(R"({"preset": "huge"})"), "preset must be one of {tiny, base, small, tiny-e2e, base-e2e, small-e2e}");
   EXPECT_EQ(ErrorOf("[]"), "config: expected object, got array");
+  // Beyond int64: a double after ParseStrictJson, so not an integer field's value.
+  EXPECT_EQ(ErrorOf(R"({"bev_h": 9223372036854775808})"), "bev_h: expected integer, got number");
+  EXPECT_EQ(ErrorOf(R"({"bev_h": null})"), "bev_h: expected integer, got null");
 }
 
 TEST(ConfigJsonTest, InvalidValuesFailValidation) {
@@ -272,8 +296,9 @@ TEST_F(ConfigFileTest, ErrorsArePrefixedWithThePath) {
     ConfigFromFile(malformed);
     FAIL() << "accepted";
   } catch (const ConfigError& e) {
-    EXPECT_CONTAINS(e.what(),
-                    malformed + ": line 3, column 1: expected '\"' starting an object key");
+    EXPECT_EQ(std::string(e.what()),
+              malformed + ": line 3, column 1: syntax error while parsing object key - "
+                          "unexpected '}'; expected string literal");
   }
   const std::string wrong = Write("wrong.json", R"({"mamba": {"d_state": "big"}})");
   try {
@@ -283,6 +308,14 @@ TEST_F(ConfigFileTest, ErrorsArePrefixedWithThePath) {
     EXPECT_EQ(std::string(e.what()), wrong + ": mamba.d_state: expected integer, got string");
   }
   EXPECT_THROW(ConfigFromFile(malformed + ".absent"), ConfigError);
+  // A key given twice is refused, not silently the last one.
+  const std::string duplicate = Write("duplicate.json", "{\"bev_h\": 50,\n \"bev_h\": 20}");
+  try {
+    ConfigFromFile(duplicate);
+    FAIL() << "accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(std::string(e.what()), duplicate + ": line 2, column 2: duplicate key \"bev_h\"");
+  }
 }
 
 }  // namespace

@@ -9,7 +9,7 @@
 #include <sstream>
 #include <vector>
 
-#include "model/core/json.h"
+#include "model/core/strict_json.h"
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
 #error "safetensors I/O assumes a little-endian host"
@@ -17,6 +17,8 @@
 
 namespace mambabev {
 namespace {
+
+using Json = nlohmann::json;  // std::map objects: a huge header costs O(log n) per key
 
 constexpr char kMetadataKey[] = "__metadata__";
 
@@ -50,14 +52,6 @@ int DtypeRankByType(torch::ScalarType type) {
 
 std::string Quoted(const std::string& name) { return "tensor '" + name + "'"; }
 
-std::string ShapeString(const std::vector<int64_t>& shape) {
-  std::ostringstream s;
-  s << "[";
-  for (size_t i = 0; i < shape.size(); ++i) s << (i ? ", " : "") << shape[i];
-  s << "]";
-  return s.str();
-}
-
 std::string OffsetsString(uint64_t begin, uint64_t end) {
   return "data_offsets [" + std::to_string(begin) + ", " + std::to_string(end) + "]";
 }
@@ -71,41 +65,43 @@ struct Entry {
   uint64_t end = 0;
 };
 
-// Reads a non-negative JSON integer field of a tensor entry.
-uint64_t NonNegative(const json::Value& v, const std::string& where, const std::string& path) {
-  if (!v.is_integer())
-    throw WeightsError(path, where + ": expected integer, got " + TypeName(v.type()));
-  if (v.AsInt() < 0)
-    throw WeightsError(path, where + ": must not be negative; was " + std::to_string(v.AsInt()));
-  return static_cast<uint64_t>(v.AsInt());
+// Reads a non-negative JSON integer field of a tensor entry (ParseStrictJson keeps every
+// integer within int64).
+uint64_t NonNegative(const Json& v, const std::string& where, const std::string& path) {
+  if (!v.is_number_integer())
+    throw WeightsError(path, where + ": expected integer, got " + JsonTypeName(v));
+  const int64_t i = v.get<int64_t>();
+  if (i < 0) throw WeightsError(path, where + ": must not be negative; was " + std::to_string(i));
+  return static_cast<uint64_t>(i);
 }
 
-Entry ParseEntry(const std::string& name, const json::Value& info, const std::string& path) {
+Entry ParseEntry(const std::string& name, const Json& info, const std::string& path) {
   const std::string what = Quoted(name);
   if (!info.is_object())
-    throw WeightsError(path, what + ": expected object, got " + TypeName(info.type()));
-  for (const auto& [key, unused] : info.AsObject())
-    if (key != "dtype" && key != "shape" && key != "data_offsets")
-      throw WeightsError(path, what + ": unknown field '" + key + "'");
-  const json::Value* dtype = info.Find("dtype");
-  const json::Value* shape = info.Find("shape");
-  const json::Value* offsets = info.Find("data_offsets");
-  if (!dtype || !shape || !offsets)
+    throw WeightsError(path, what + ": expected object, got " + JsonTypeName(info));
+  for (auto it = info.begin(); it != info.end(); ++it)
+    if (it.key() != "dtype" && it.key() != "shape" && it.key() != "data_offsets")
+      throw WeightsError(path, what + ": unknown field '" + it.key() + "'");
+  const auto dtype = info.find("dtype");
+  const auto shape = info.find("shape");
+  const auto offsets = info.find("data_offsets");
+  if (dtype == info.end() || shape == info.end() || offsets == info.end())
     throw WeightsError(path, what + ": needs dtype, shape and data_offsets");
 
   Entry e;
   e.name = name;
   if (!dtype->is_string())
-    throw WeightsError(path, what + ": dtype: expected string, got " + TypeName(dtype->type()));
-  e.dtype_rank = DtypeRankByName(dtype->AsString());
+    throw WeightsError(path, what + ": dtype: expected string, got " + JsonTypeName(*dtype));
+  const std::string& dtype_name = dtype->get_ref<const std::string&>();
+  e.dtype_rank = DtypeRankByName(dtype_name);
   if (e.dtype_rank < 0)
-    throw WeightsError(path, what + ": unsupported dtype '" + dtype->AsString() +
+    throw WeightsError(path, what + ": unsupported dtype '" + dtype_name +
                                  "' (supported: F32, F16, BF16, F64, I64, I32, I16, I8, U8, BOOL)");
 
   if (!shape->is_array())
-    throw WeightsError(path, what + ": shape: expected array, got " + TypeName(shape->type()));
+    throw WeightsError(path, what + ": shape: expected array, got " + JsonTypeName(*shape));
   uint64_t numel = 1;
-  for (const json::Value& d : shape->AsArray()) {
+  for (const Json& d : *shape) {
     const uint64_t dim = NonNegative(d, what + ": shape", path);
     if (dim != 0 && numel > std::numeric_limits<uint64_t>::max() / 16 / dim)
       throw WeightsError(path, what + ": shape overflows");
@@ -113,10 +109,10 @@ Entry ParseEntry(const std::string& name, const json::Value& info, const std::st
     e.shape.push_back(static_cast<int64_t>(dim));
   }
 
-  if (!offsets->is_array() || offsets->AsArray().size() != 2)
+  if (!offsets->is_array() || offsets->size() != 2)
     throw WeightsError(path, what + ": data_offsets: expected array of 2 integers");
-  e.begin = NonNegative(offsets->AsArray()[0], what + ": data_offsets", path);
-  e.end = NonNegative(offsets->AsArray()[1], what + ": data_offsets", path);
+  e.begin = NonNegative((*offsets)[0], what + ": data_offsets", path);
+  e.end = NonNegative((*offsets)[1], what + ": data_offsets", path);
   if (e.begin > e.end)
     throw WeightsError(path,
                        what + ": " + OffsetsString(e.begin, e.end) + " end before they begin");
@@ -129,16 +125,16 @@ Entry ParseEntry(const std::string& name, const json::Value& info, const std::st
   return e;
 }
 
-void ParseMetadata(const json::Value& v, const std::string& path,
+void ParseMetadata(const Json& v, const std::string& path,
                    std::map<std::string, std::string>* metadata) {
   if (!v.is_object())
     throw WeightsError(path,
-                       std::string(kMetadataKey) + ": expected object, got " + TypeName(v.type()));
-  for (const auto& [key, value] : v.AsObject()) {
-    if (!value.is_string())
-      throw WeightsError(path, std::string(kMetadataKey) + " '" + key + "': expected string, got " +
-                                   TypeName(value.type()));
-    if (metadata) (*metadata)[key] = value.AsString();
+                       std::string(kMetadataKey) + ": expected object, got " + JsonTypeName(v));
+  for (auto it = v.begin(); it != v.end(); ++it) {
+    if (!it->is_string())
+      throw WeightsError(path, std::string(kMetadataKey) + " '" + it.key() +
+                                   "': expected string, got " + JsonTypeName(*it));
+    if (metadata) (*metadata)[it.key()] = it->get<std::string>();
   }
 }
 
@@ -186,8 +182,9 @@ std::ifstream OpenForRead(const std::string& path, uint64_t* file_bytes) {
   return in;
 }
 
-json::Value ReadHeader(std::ifstream& in, uint64_t file_bytes, const std::string& path,
-                       uint64_t* header_bytes) {
+// The header, parsed strictly (ParseStrictJson: no duplicate keys, nesting below 256).
+Json ReadHeader(std::ifstream& in, uint64_t file_bytes, const std::string& path,
+                uint64_t* header_bytes) {
   if (file_bytes < 8)
     throw WeightsError(path, "file is " + std::to_string(file_bytes) +
                                  " bytes, shorter than the 8-byte header length");
@@ -205,12 +202,12 @@ json::Value ReadHeader(std::ifstream& in, uint64_t file_bytes, const std::string
   if (!in) throw WeightsError(path, "cannot read the header");
   *header_bytes = n;
   try {
-    json::Value header = json::Parse(text);
+    Json header = ParseStrictJson<Json>(text);
     if (!header.is_object())
       throw WeightsError(path,
-                         std::string("header: expected object, got ") + TypeName(header.type()));
+                         std::string("header: expected object, got ") + JsonTypeName(header));
     return header;
-  } catch (const json::ParseError& e) {
+  } catch (const JsonParseError& e) {
     throw WeightsError(path, std::string("header is not valid JSON: ") + e.what());
   }
 }
@@ -225,19 +222,27 @@ void CheckBoolBytes(const torch::Tensor& t, const std::string& name, const std::
 
 }  // namespace
 
+std::string ShapeString(c10::IntArrayRef shape) {
+  std::ostringstream s;
+  s << "[";
+  for (size_t i = 0; i < shape.size(); ++i) s << (i ? ", " : "") << shape[i];
+  s << "]";
+  return s.str();
+}
+
 std::map<std::string, torch::Tensor> ReadSafetensors(const std::string& path,
                                                      std::map<std::string, std::string>* metadata) {
   if (metadata) metadata->clear();
   uint64_t file_bytes = 0, header_bytes = 0;
   std::ifstream in = OpenForRead(path, &file_bytes);
-  const json::Value header = ReadHeader(in, file_bytes, path, &header_bytes);
+  const Json header = ReadHeader(in, file_bytes, path, &header_bytes);
 
   std::vector<Entry> entries;
-  for (const auto& [name, info] : header.AsObject()) {
-    if (name == kMetadataKey) {
-      ParseMetadata(info, path, metadata);
+  for (auto it = header.begin(); it != header.end(); ++it) {  // in name order
+    if (it.key() == kMetadataKey) {
+      ParseMetadata(*it, path, metadata);
     } else {
-      entries.push_back(ParseEntry(name, info, path));
+      entries.push_back(ParseEntry(it.key(), *it, path));
     }
   }
   const uint64_t data_start = 8 + header_bytes;
@@ -287,25 +292,25 @@ void WriteSafetensors(const std::string& path, const std::map<std::string, torch
     offset += bytes;
   }
 
-  json::Value header = json::Value::EmptyObject();
-  if (!metadata.empty()) {
-    json::Value meta = json::Value::EmptyObject();
-    for (const auto& [key, value] : metadata) meta.Set(key, value);
-    header.Set(kMetadataKey, std::move(meta));
+  // Compact JSON, members in this order (the reference writer's): "__metadata__", then tensors
+  // by name, each {"dtype", "shape", "data_offsets"}. Joined by hand: an ordered_json object
+  // would search its members on every insert.
+  std::string text = "{";
+  try {
+    if (!metadata.empty()) text += Json(kMetadataKey).dump() + ":" + Json(metadata).dump();
+    for (const auto& [name, tensor] : tensors) {
+      nlohmann::ordered_json info;
+      info["dtype"] = kDtypes[DtypeRankByType(tensor.scalar_type())].name;
+      info["shape"] = tensor.sizes().vec();
+      const auto [begin, end] = offsets.at(name);
+      info["data_offsets"] = {begin, end};
+      text += (text.size() > 1 ? "," : "") + Json(name).dump() + ":" + info.dump();
+    }
+  } catch (const nlohmann::json::type_error& e) {  // dump() refuses invalid UTF-8
+    throw WeightsError(path, std::string("tensor names and metadata must be valid UTF-8: ") +
+                                 e.what());
   }
-  for (const auto& [name, tensor] : tensors) {
-    json::Value shape = json::Value::EmptyArray();
-    for (int64_t d : tensor.sizes()) shape.Append(d);
-    json::Value info = json::Value::EmptyObject();
-    info.Set("dtype", kDtypes[DtypeRankByType(tensor.scalar_type())].name);
-    info.Set("shape", std::move(shape));
-    const auto [begin, end] = offsets.at(name);
-    info.Set("data_offsets",
-             json::Value(json::Value::Array{json::Value(static_cast<int64_t>(begin)),
-                                            json::Value(static_cast<int64_t>(end))}));
-    header.Set(name, std::move(info));
-  }
-  std::string text = header.Dump();
+  text += "}";
   text.append((8 - text.size() % 8) % 8, ' ');
 
   const std::string tmp_path = path + ".tmp";

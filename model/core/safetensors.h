@@ -34,10 +34,12 @@ inline constexpr uint64_t kMaxSafetensorsHeaderBytes = 100'000'000;
 
 // Reads every tensor of the file into CPU tensors of the stored dtype and shape. When `metadata`
 // is given it receives the "__metadata__" map (cleared first). The whole file is validated before
-// data is read: header length within bounds and the file; header a JSON object; each entry has
+// data is read: header length within bounds and the file; header strict JSON (ParseStrictJson:
+// no duplicate keys, nesting below 256 levels) and an object; each entry has
 // exactly dtype, shape and data_offsets; known dtype; begin <= end; end - begin ==
 // numel * itemsize; data regions cover the data section exactly, contiguous and without overlap;
-// BOOL bytes are 0 or 1. Throws WeightsError naming the path and the offending tensor.
+// BOOL bytes are 0 or 1. Throws WeightsError naming the path and the offending tensor (entries
+// are checked in name order).
 std::map<std::string, torch::Tensor> ReadSafetensors(
     const std::string& path, std::map<std::string, std::string>* metadata = nullptr);
 
@@ -46,8 +48,12 @@ std::map<std::string, torch::Tensor> ReadSafetensors(
 // to a multiple of 8 bytes. Data: ordered by descending dtype alignment, then name, as the
 // reference writer does, so every tensor starts aligned to its item size. Writes to
 // `path` + ".tmp" and renames, so readers never see a partial file. Throws WeightsError for an
-// unsupported dtype, an empty or "__metadata__" name, or an I/O failure.
+// unsupported dtype, an empty or "__metadata__" name, a name or metadata string that is not
+// valid UTF-8, or an I/O failure.
 void WriteSafetensors(const std::string& path, const std::map<std::string, torch::Tensor>& tensors,
                       const std::map<std::string, std::string>& metadata = {});
+
+// A shape as the error messages here and in weights.h write it: "[2, 2]", "[]" for a scalar.
+std::string ShapeString(c10::IntArrayRef shape);
 
 }  // namespace mambabev

@@ -7,7 +7,7 @@
 #include <iterator>
 #include <string>
 
-#include "model/core/json.h"
+#include "model/core/strict_json.h"
 
 namespace mambabev {
 namespace {
@@ -105,15 +105,17 @@ TEST(SafetensorsTest, LayoutFollowsReferenceWriter) {
   EXPECT_EQ(header_text.find_first_not_of(' ', json_end), std::string::npos);  // space padding
   EXPECT_LT(n - json_end, 8u);
 
-  const json::Value header = json::Parse(header_text);
-  const auto& members = header.AsObject();
+  const auto header = ParseStrictJson<nlohmann::ordered_json>(header_text);  // file order
+  std::vector<std::string> members;
+  for (auto it = header.begin(); it != header.end(); ++it) members.push_back(it.key());
   ASSERT_EQ(members.size(), EveryDtype().size() + 1);
-  EXPECT_EQ(members[0].first, "__metadata__");
-  for (size_t i = 2; i < members.size(); ++i) EXPECT_LT(members[i - 1].first, members[i].first);
+  EXPECT_EQ(members[0], "__metadata__");
+  for (size_t i = 2; i < members.size(); ++i) EXPECT_LT(members[i - 1], members[i]);
+  EXPECT_EQ(header_text.substr(0, 48), R"({"__metadata__":{"k":"v"},"bf16":{"dtype":"BF16")");
 
   // Data: descending alignment (I64 before F64 before F32 ... before BOOL), each aligned.
   const auto begin_of = [&](const std::string& name) {
-    return header.Find(name)->Find("data_offsets")->AsArray()[0].AsInt();
+    return header.at(name).at("data_offsets")[0].get<int64_t>();
   };
   EXPECT_EQ(begin_of("i64"), 0);
   EXPECT_EQ(begin_of("f64"), 16);
@@ -122,7 +124,8 @@ TEST(SafetensorsTest, LayoutFollowsReferenceWriter) {
   EXPECT_LT(begin_of("u8"), begin_of("bool"));
   EXPECT_EQ(begin_of("f32") % 4, 0);
   EXPECT_EQ(begin_of("i16") % 2, 0);
-  EXPECT_EQ(header.Find("f32")->Dump(), R"({"dtype":"F32","shape":[3,1],"data_offsets":[32,44]})");
+  EXPECT_EQ(header.at("f32").dump(), R"({"dtype":"F32","shape":[3,1],"data_offsets":[32,44]})");
+  EXPECT_EQ(header.at("scalar").dump(), R"({"dtype":"F32","shape":[],"data_offsets":[44,48]})");
 }
 
 TEST(SafetensorsTest, ReadsAFileAsThePythonWriterLaysItOut) {
@@ -225,6 +228,37 @@ TEST(SafetensorsTest, RejectsBadHeaders) {
   EXPECT_CONTAINS(ReadError(TempPath("does_not_exist.safetensors")), "cannot read");
 }
 
+// What the strict parser adds to nlohmann's: a header cannot say one thing twice (a tensor, or an
+// entry's field, whose last value nlohmann alone would keep), nest without bound, or carry
+// integers nlohmann would keep as uint64.
+TEST(SafetensorsTest, RejectsDuplicateKeysDeepNestingAndHugeIntegers) {
+  const std::string data(8, '\0');
+  const std::string tensor = ReadError(
+      WriteRaw("dup_tensor.safetensors",
+               R"({"a":{"dtype":"U8","shape":[4],"data_offsets":[0,4]},)"
+               R"("a":{"dtype":"U8","shape":[8],"data_offsets":[0,8]}})",
+               data));
+  EXPECT_CONTAINS(tensor, "header is not valid JSON: line 1, column 54: duplicate key \"a\"");
+  const std::string field = ReadError(WriteRaw(
+      "dup_field.safetensors",
+      R"({"a":{"dtype":"U8","shape":[8],"data_offsets":[0,8],"dtype":"BOOL"}})", data));
+  EXPECT_CONTAINS(field, "header is not valid JSON: line 1, column 53: duplicate key \"dtype\"");
+  EXPECT_CONTAINS(ReadError(WriteRaw("dup_meta.safetensors",
+                                     R"({"__metadata__":{"k":"1","k":"2"}})", "")),
+                  "duplicate key \"k\"");
+
+  const std::string deep = "{\"__metadata__\":" + std::string(300, '[') + std::string(300, ']') + "}";
+  EXPECT_CONTAINS(ReadError(WriteRaw("deep.safetensors", deep, "")),
+                  "header is not valid JSON: line 1, column 272: nesting depth must be below 256");
+
+  const std::string huge = ReadError(WriteRaw(
+      "huge_offset.safetensors",
+      R"({"a":{"dtype":"U8","shape":[8],"data_offsets":[0,18446744073709551615]}})", data));
+  EXPECT_CONTAINS(huge, "tensor 'a': data_offsets: expected integer, got number");
+  EXPECT_CONTAINS(ReadError(WriteRaw("bom.safetensors", "\xEF\xBB\xBF{}", "")),
+                  "header is not valid JSON: line 1, column 1: unexpected byte order mark");
+}
+
 TEST(SafetensorsTest, WriteRejectsUnsupportedDtypeAndReservedNames) {
   const std::string path = TempPath("reject.safetensors");
   try {
@@ -235,7 +269,17 @@ TEST(SafetensorsTest, WriteRejectsUnsupportedDtypeAndReservedNames) {
   }
   EXPECT_THROW(WriteSafetensors(path, {{"__metadata__", torch::zeros({1})}}), WeightsError);
   EXPECT_THROW(WriteSafetensors(path, {{"", torch::zeros({1})}}), WeightsError);
+  // JSON text is UTF-8: a name or metadata value that is not is refused, not written broken.
+  try {
+    WriteSafetensors(path, {{"bad\xff", torch::zeros({1})}});
+    FAIL() << "invalid UTF-8 name accepted";
+  } catch (const WeightsError& e) {
+    EXPECT_CONTAINS(e.what(), "tensor names and metadata must be valid UTF-8");
+  }
+  EXPECT_THROW(WriteSafetensors(path, {{"ok", torch::zeros({1})}}, {{"k", "\xc0\xaf"}}),
+               WeightsError);
   EXPECT_FALSE(std::filesystem::exists(path));
+  EXPECT_FALSE(std::filesystem::exists(path + ".tmp"));
 }
 
 }  // namespace

@@ -13,7 +13,6 @@
 
 #include <map>
 #include <string>
-#include <string_view>
 #include <vector>
 
 #include "model/core/safetensors.h"
@@ -85,10 +84,8 @@ LoadReport LoadModule(torch::nn::Module& module,
 LoadReport LoadModule(torch::nn::Module& module, const std::string& path,
                       const LoadOptions& options = {});
 
-// The identity of a weights file: SHA-256 of its bytes as 64 lowercase hex digits. Throws
-// WeightsError when the file cannot be read.
+// The identity of a weights file: SHA-256 of its bytes as 64 lowercase hex digits (base/sha256.h,
+// OpenSSL). Throws WeightsError when the file cannot be read.
 std::string FileSha256(const std::string& path);
-// SHA-256 of `bytes`, 64 lowercase hex digits.
-std::string Sha256Hex(std::string_view bytes);
 
 }  // namespace mambabev

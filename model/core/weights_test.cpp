@@ -6,6 +6,8 @@
 #include <fstream>
 #include <string>
 
+#include "base/sha256.h"
+
 namespace mambabev {
 namespace {
 
@@ -190,11 +192,26 @@ TEST(WeightsTest, LoadFromBadFileThrowsWithPath) {
   }
 }
 
+// base/sha256.h (OpenSSL) is tested here, beside FileSha256, its user in model/: the FIPS 180-2
+// known answers, one-shot and streamed in pieces that straddle the 64-byte blocks.
 TEST(WeightsTest, Sha256KnownVectors) {
+  const std::string two_blocks = "abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq";
+  const std::string two_blocks_sha =
+      "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1";
   EXPECT_EQ(Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
   EXPECT_EQ(Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
-  EXPECT_EQ(Sha256Hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
-            "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
+  EXPECT_EQ(Sha256Hex(two_blocks), two_blocks_sha);
+  EXPECT_EQ(Sha256Hex(std::string_view("a\0b", 3)), Sha256Hex(std::string("a\0b", 3)));  // NUL kept
+  EXPECT_NE(Sha256Hex(std::string_view("a\0b", 3)), Sha256Hex("a"));
+
+  for (size_t piece : {1, 3, 55, 56, 63, 64, 65}) {
+    Sha256 sha;
+    for (size_t at = 0; at < two_blocks.size(); at += piece)
+      sha.Update(std::string_view(two_blocks).substr(at, piece));
+    EXPECT_EQ(sha.HexDigest(), two_blocks_sha) << "pieces of " << piece;
+  }
+  Sha256 nothing;
+  EXPECT_EQ(nothing.HexDigest(), Sha256Hex(""));
 }
 
 TEST(WeightsTest, FileSha256StreamsTheWholeFile) {
@@ -204,6 +221,14 @@ TEST(WeightsTest, FileSha256StreamsTheWholeFile) {
     out << std::string(1000000, 'a');
   }
   EXPECT_EQ(FileSha256(path), "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
+  // Longer than FileSha256's 1 MiB read chunk: the stream goes on across reads.
+  const std::string long_path = TempPath("chunks.bin");
+  const std::string long_bytes = std::string((1 << 20) + 100, 'x') + "tail";
+  {
+    std::ofstream out(long_path, std::ios::binary);
+    out << long_bytes;
+  }
+  EXPECT_EQ(FileSha256(long_path), Sha256Hex(long_bytes));
   const std::string empty = TempPath("empty.bin");
   { std::ofstream out(empty, std::ios::binary); }
   EXPECT_EQ(FileSha256(empty), Sha256Hex(""));

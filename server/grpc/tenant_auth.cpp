@@ -9,7 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
-#include "model/core/weights.h"
+#include "base/sha256.h"
 #include "server/grpc/convert.h"
 #include "server/grpc/transport_security.h"
 

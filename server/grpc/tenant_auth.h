@@ -4,7 +4,8 @@
 // metadata ("" when absent) — for a trusted network or a proxy that authenticates.
 // With tokens: a call must carry `authorization: Bearer <token>` naming a configured token; its
 // tenant is the token's, and kTenantMetadataKey is ignored. Tokens are kept as SHA-256 digests
-// and looked up by digest, so the lookup's timing does not depend on how much of a guess matches.
+// (base/sha256.h) and looked up by digest, so the lookup's timing does not depend on how much of
+// a guess matches.
 //
 // Tokens file: one "<token> <tenant>" per line; blank lines and lines starting with '#' are
 // skipped. A token has no whitespace; a tenant is [A-Za-z0-9._-]{1,64}.

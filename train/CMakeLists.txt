@@ -25,7 +25,7 @@ target_include_directories(mambabev_train PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_train
   PUBLIC mambabev_model mambabev_server_core mambabev_scene mambabev_eval mambabev_base
          absl::status absl::statusor absl::strings absl::str_format
-  PRIVATE mambabev_command_line opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE mambabev_command_line mambabev_tool_flags opencv_core opencv_imgproc opencv_imgcodecs)
 target_include_directories(mambabev_train PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_train PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev_train PRIVATE <torch/torch.h>)

@@ -15,13 +15,11 @@
 #include "base/command_line.h"
 #include "model/core/config_json.h"
 #include "model/core/dtype_name.h"
+#include "tools/flags/tool_flags.h"
 #include "train/heldout_evaluation.h"
 #include "train/trainer.h"
 #include "train/training_log.h"
 
-ABSL_FLAG(std::string, scenes, "",
-          "training scenes: scene directories or directories holding them, comma-separated");
-ABSL_FLAG(std::string, out, "", "the run's directory (losses, loss curve, checkpoints, eval.csv)");
 ABSL_FLAG(std::string, preset, "small",
           "model: a preset (small, tiny, base, each also with -e2e) or a config JSON file");
 ABSL_FLAG(int64_t, steps, mambabev::TrainerOptions{}.steps, "optimisation steps of the whole run");

@@ -17,7 +17,7 @@ add_library(mambabev_eval STATIC
   velocity_floor.cpp
 )
 target_link_libraries(mambabev_eval PUBLIC mambabev_scene absl::str_format absl::strings
-                      PRIVATE mambabev_command_line opencv_core opencv_imgproc opencv_imgcodecs)
+                      PRIVATE mambabev_command_line mambabev_tool_flags opencv_core opencv_imgproc opencv_imgcodecs)
 target_include_directories(mambabev_eval PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_eval PRIVATE ${MAMBABEV_WARNINGS})
 

@@ -17,9 +17,8 @@
 #include "tools/eval/motion_eval.h"
 #include "tools/eval/planning_eval.h"
 #include "tools/eval/velocity_floor.h"
+#include "tools/flags/tool_flags.h"
 
-ABSL_FLAG(std::string, scenes, "",
-          "the scenes evaluated: scene directories or directories holding them, comma-separated");
 ABSL_FLAG(
     std::string, pred, "",
     "the predictions: a nuScenes submission (detection) or E2E predictions (motion, planning)");

@@ -1,14 +1,8 @@
 # tools/scene_cli: the mambabev-scene executable, a dispatcher over subcommands (nuscenes, synth).
 find_package(absl REQUIRED)
 
-# The flags more than one subcommand takes (scene_flags.h); the synth subcommand's library links it.
-add_library(mambabev_scene_flags STATIC scene_flags.cpp)
-target_include_directories(mambabev_scene_flags PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mambabev_scene_flags PUBLIC absl::flags)
-target_compile_options(mambabev_scene_flags PRIVATE ${MAMBABEV_WARNINGS})
-
 add_library(mambabev_scene_cli STATIC nuscenes_cli.cpp scene_cli.cpp)
-target_link_libraries(mambabev_scene_cli PUBLIC mambabev_scene mambabev_synth mambabev_scene_flags
+target_link_libraries(mambabev_scene_cli PUBLIC mambabev_scene mambabev_synth mambabev_tool_flags
                       mambabev_command_line)
 target_include_directories(mambabev_scene_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_options(mambabev_scene_cli PRIVATE ${MAMBABEV_WARNINGS})

@@ -10,7 +10,7 @@
 #include "base/command_line.h"
 #include "scene/nuscenes_convert.h"
 #include "tools/scene_cli/exit_codes.h"
-#include "tools/scene_cli/scene_flags.h"
+#include "tools/flags/tool_flags.h"
 
 ABSL_FLAG(std::string, dataroot, "",
           "the release's directory (VERSION/*.json tables, samples/CAM_*/ images)");

@@ -16,7 +16,7 @@ add_library(mambabev_synth STATIC
   synth_world.cpp
 )
 target_link_libraries(mambabev_synth PUBLIC mambabev_scene absl::status absl::statusor
-                      absl::strings PRIVATE mambabev_command_line mambabev_scene_flags mambabev_rig
+                      absl::strings PRIVATE mambabev_command_line mambabev_tool_flags mambabev_rig
                       opencv_core opencv_imgcodecs)
 target_include_directories(mambabev_synth PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_synth PRIVATE ${MAMBABEV_WARNINGS})

@@ -10,7 +10,7 @@
 #include "absl/strings/str_format.h"
 #include "base/command_line.h"
 #include "tools/scene_cli/exit_codes.h"
-#include "tools/scene_cli/scene_flags.h"
+#include "tools/flags/tool_flags.h"
 #include "tools/synth/synth_scene.h"
 
 ABSL_FLAG(int, frames, mambabev::SynthOptions{}.frames, "keyframes per scene, 1..2000");

@@ -1,10 +1,12 @@
 cmake_minimum_required(VERSION 3.18)
 project(mambabev LANGUAGES CXX)
 
-# The model library and its benchmark need LibTorch only; everything else (gRPC, OpenCV,
-# prometheus-cpp, tools) is built when MAMBABEV_MODEL_ONLY is OFF. A GPU box with just
-# PyTorch's LibTorch configures with -DMAMBABEV_MODEL_ONLY=ON -DCMAKE_PREFIX_PATH=<torch cmake dir>.
-option(MAMBABEV_MODEL_ONLY "Build only model/ and bench/ (LibTorch is the only dependency)" OFF)
+# The model library and its benchmark need LibTorch, the nlohmann-json header and OpenSSL's
+# libcrypto (base/ is in the tree); everything else (gRPC, OpenCV, prometheus-cpp, Abseil,
+# tools) is built when MAMBABEV_MODEL_ONLY is OFF. A GPU box with PyTorch's LibTorch configures
+# with -DMAMBABEV_MODEL_ONLY=ON -DCMAKE_PREFIX_PATH=<torch cmake dir> (bench/gpu_run.sh finds
+# the other two).
+option(MAMBABEV_MODEL_ONLY "Build only base/, model/ and bench/ (LibTorch, nlohmann-json, OpenSSL)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)

@@ -1,7 +1,8 @@
 # base/: the vocabulary below every other library, standard library only, so the LibTorch-only
 # model build (MAMBABEV_MODEL_ONLY) has it too: the quaternion -> rotation conversion, the
-# nuScenes attribute rule, the seeded random stream. status_macros.h is header-only; its users
-# link absl::status and absl::statusor themselves (model/ never includes it).
+# nuScenes attribute rule, the seeded random stream. Two headers are header-only wrappers whose
+# users link the library themselves: status_macros.h (absl::status, absl::statusor; model/ never
+# includes it) and sha256.h (OpenSSL::Crypto).
 add_library(mambabev_base STATIC
   attributes.cpp
   rng.cpp

@@ -1,5 +1,5 @@
 // The gRPC service end to end over loopback, with the real core and FakeModel (fast,
-// deterministic: see server/core/fake_model.h for its outputs).
+// deterministic: see server/core/testing/fake_model.h for its outputs).
 #include <gtest/gtest.h>
 
 #include <atomic>

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sets everything up and runs the main job on the built-in default: starts mambabev-server with
-# its default model (model/default: the small preset trained on synthetic scenes), renders a
-# synthetic six-camera scene it never saw, streams it through the server with
+# its default model (model/default: config small-stride8-bev50 trained on synthetic scenes),
+# renders a synthetic six-camera scene it never saw, streams it through the server with
 # `mambabev-client stream` (a line per frame; results, a nuScenes submission and pictures under
 # build/demo/run: the BEV plots draw detections orange over the ground truth green), scores the
 # detections against the scene's ground truth with `mambabev-eval detection`, prints the

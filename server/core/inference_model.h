@@ -1,6 +1,6 @@
 // The seam between the batcher and the network: one call runs one batch of frames from
 // different sessions. The real implementation wraps MambaBEV (mambabev_inference_model.h); tests
-// use FakeModel (fake_model.h).
+// use FakeModel (server/core/testing/fake_model.h).
 //
 // Threading: only the inference worker thread calls Run(), one call at a time.
 #pragma once

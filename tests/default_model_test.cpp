@@ -45,9 +45,7 @@ TEST(DefaultModelTest, ServerWithoutModelFlagsDetectsTheObjectsOfAnUnseenScene) 
                                  "--max_session_fps=0"});
   ASSERT_GT(port, 0) << server.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (absl::Now() < deadline && !client->CheckHealth().value_or(false))
-    absl::SleepFor(absl::Milliseconds(100));
+  ASSERT_TRUE(testing::AwaitServing(*client)) << "never SERVING";
   const v1::ModelInfo info = client->GetModelInfo().value();
   EXPECT_EQ(info.preset(), "small-stride8-bev50");
   EXPECT_FALSE(info.random_weights());

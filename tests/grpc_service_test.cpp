@@ -31,24 +31,6 @@ constexpr int kCameras = 2;
 constexpr int kInvalidArgument = static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT);
 constexpr int kUnavailable = static_cast<int>(grpc::StatusCode::UNAVAILABLE);
 
-// Tracks open StreamScene calls as the server reports them (after a call's OnDone).
-class StreamCounter : public server::ServerObserver {
- public:
-  void OnStreamCount(int streams) override {
-    absl::MutexLock lock(&mu_);
-    streams_ = streams;
-  }
-  void AwaitNoStreams() {
-    absl::MutexLock lock(&mu_);
-    auto none = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return streams_ == 0; };
-    mu_.Await(absl::Condition(&none));
-  }
-
- private:
-  absl::Mutex mu_;
-  int streams_ ABSL_GUARDED_BY(mu_) = 0;
-};
-
 class GrpcServiceTest : public ::testing::Test {
  protected:
   void Start(server::ServerOptions options = testing::LoopbackOptions(kCameras)) {
@@ -86,7 +68,7 @@ class GrpcServiceTest : public ::testing::Test {
     return results;
   }
 
-  StreamCounter streams_;  // outlives server_
+  testing::CountingObserver streams_;  // outlives server_
   std::unique_ptr<server::MambaBevServer> server_;
   FakeModel* model_ = nullptr;
   std::unique_ptr<client::MambaBevClient> client_;

@@ -11,7 +11,6 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdlib>
-#include <map>
 #include <memory>
 #include <random>
 #include <string>
@@ -25,7 +24,6 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "server/core/testing/fake_model.h"
@@ -44,33 +42,6 @@ constexpr int kOk = 0;
 constexpr int kInvalidArgument = static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT);
 constexpr int kUnavailable = static_cast<int>(grpc::StatusCode::UNAVAILABLE);
 constexpr char kBadIntrinsics[] = "cameras[1].intrinsics: must have 9 values; was 4";
-
-// Counts refusals and open streams as the server reports them.
-class CountingObserver : public server::ServerObserver {
- public:
-  void OnRejected(RejectReason reason) override {
-    absl::MutexLock lock(&mu_);
-    ++rejected_[reason];
-  }
-  void OnStreamCount(int streams) override {
-    absl::MutexLock lock(&mu_);
-    streams_ = streams;
-  }
-  int rejected(RejectReason reason) {
-    absl::MutexLock lock(&mu_);
-    return rejected_[reason];
-  }
-  void AwaitNoStreams() {
-    absl::MutexLock lock(&mu_);
-    auto none = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return streams_ == 0; };
-    mu_.Await(absl::Condition(&none));
-  }
-
- private:
-  absl::Mutex mu_;
-  std::map<RejectReason, int> rejected_ ABSL_GUARDED_BY(mu_);
-  int streams_ ABSL_GUARDED_BY(mu_) = 0;
-};
 
 // What one stream got back.
 struct StreamOutcome {
@@ -162,7 +133,7 @@ class GrpcStormTest : public ::testing::Test {
     return out;
   }
 
-  CountingObserver observer_;  // outlives server_
+  testing::CountingObserver observer_;  // outlives server_
   std::unique_ptr<server::MambaBevServer> server_;
   FakeModel* model_ = nullptr;
   std::unique_ptr<client::MambaBevClient> client_;

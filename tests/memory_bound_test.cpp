@@ -83,11 +83,7 @@ TEST(MemoryBoundTest, OverloadStaysUnderTheExportedBound) {
   ASSERT_GT(port, 0) << server.log();
   ASSERT_GT(server.metrics_port(), 0) << server.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (!client->CheckHealth().value_or(false) && absl::Now() < deadline) {
-    absl::SleepFor(absl::Milliseconds(100));
-  }
-  ASSERT_TRUE(client->CheckHealth().value_or(false)) << "never SERVING";
+  ASSERT_TRUE(testing::AwaitServing(*client)) << "never SERVING";
 
   const std::string before = Scrape(server.metrics_port());
   const double bound = Sample(before, "mambabev_memory_bound_bytes{part=\"total\"}");

@@ -154,14 +154,21 @@ double AwaitValue(const PrometheusProcess& prometheus, const std::string& promql
   return value;
 }
 
+// The server (small preset, one thread) with /metrics on a free port, scraped by a real
+// Prometheus; *port is the server's gRPC port. A fatal failure when either does not start.
+void StartScraped(testing::ServerProcess& server, PrometheusProcess& prometheus, int* port) {
+  *port = server.Start({"--metrics_listen=127.0.0.1:0", "--preset=small", "--threads=1",
+                        "--preprocess_threads=1"});
+  ASSERT_GT(*port, 0) << server.log();
+  ASSERT_GT(server.metrics_port(), 0) << server.log();
+  ASSERT_TRUE(prometheus.Start(server.metrics_port())) << prometheus.log();
+}
+
 TEST(PrometheusScrapeTest, ARealPrometheusSeesEveryFrameAndTheLatencyHistograms) {
   testing::ServerProcess server;
-  const int port = server.Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
-                                 "--threads=1", "--preprocess_threads=1"});
-  ASSERT_GT(port, 0) << server.log();
-  ASSERT_GT(server.metrics_port(), 0) << server.log();
   PrometheusProcess prometheus;
-  ASSERT_TRUE(prometheus.Start(server.metrics_port())) << prometheus.log();
+  int port = 0;
+  ASSERT_NO_FATAL_FAILURE(StartScraped(server, prometheus, &port));
 
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
   absl::StatusOr<v1::ModelInfo> info;
@@ -328,12 +335,9 @@ class HostileClients {
 
 TEST(PrometheusScrapeTest, ScrapesStayUpAndFastWhileHundredsOfConnectionsStallTheEndpoint) {
   testing::ServerProcess server;
-  const int port = server.Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
-                                 "--threads=1", "--preprocess_threads=1"});
-  ASSERT_GT(port, 0) << server.log();
-  ASSERT_GT(server.metrics_port(), 0) << server.log();
   PrometheusProcess prometheus;
-  ASSERT_TRUE(prometheus.Start(server.metrics_port())) << prometheus.log();
+  int port = 0;
+  ASSERT_NO_FATAL_FAILURE(StartScraped(server, prometheus, &port));
   ASSERT_EQ(AwaitValue(prometheus, "up{job=\"mambabev\"}", 1), 1) << prometheus.log();
 
   HostileClients hostile(server.metrics_port(), /*idle=*/160, /*slow=*/40);

@@ -84,16 +84,6 @@ std::optional<LineTimes> TimesOfLine(const std::string& line) {
   return LineTimes{std::stod(m[1]), std::stod(m[2]), std::stod(m[3])};
 }
 
-// Waits until `client`'s server reports SERVING; false after 60 s.
-bool AwaitServing(client::MambaBevClient& client) {
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (absl::Now() < deadline) {
-    if (client.CheckHealth().value_or(false)) return true;
-    absl::SleepFor(absl::Milliseconds(100));
-  }
-  return false;
-}
-
 class SceneClientsTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -112,16 +102,7 @@ class SceneClientsTest : public ::testing::Test {
                             "--preprocess_threads=1", "--max_session_fps=0",
                             "--max_message_bytes=" + std::to_string(kMaxMessageBytes)});
     if (port_ > 0) {
-      std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port_);
-      const absl::Time deadline = absl::Now() + absl::Seconds(60);
-      while (absl::Now() < deadline) {
-        absl::StatusOr<bool> health = client->CheckHealth();
-        if (health.ok() && *health) {
-          serving_ = true;
-          break;
-        }
-        absl::SleepFor(absl::Milliseconds(100));
-      }
+      serving_ = testing::AwaitServing(*testing::ConnectTo(port_));
     }
   }
   static void TearDownTestSuite() {
@@ -266,10 +247,7 @@ TEST_F(SceneClientsTest, StreamRefusesForecastsFromAModelWithoutTheHeadBeforeSen
                                          "--preprocess_threads=1"});
   ASSERT_GT(port, 0) << detection_only.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (absl::Now() < deadline && !client->CheckHealth().value_or(false)) {
-    absl::SleepFor(absl::Milliseconds(100));
-  }
+  ASSERT_TRUE(testing::AwaitServing(*client)) << "never SERVING";
   const fs::path out = *dir_ / "stream-no-head-out";
   const Output run = RunCommand(std::string(MAMBABEV_CLIENT_BINARY) +
                                 " stream --server=127.0.0.1:" + std::to_string(port) +
@@ -372,7 +350,7 @@ TEST_F(SceneClientsTest, StreamRefusedByTheStreamLimitIsReopenedAfterTheHint) {
                                   "--max_concurrent_streams=1"});
   ASSERT_GT(port, 0) << limited.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
-  ASSERT_TRUE(AwaitServing(*client)) << "never SERVING";
+  ASSERT_TRUE(testing::AwaitServing(*client)) << "never SERVING";
   const v1::ModelInfo info = client->GetModelInfo().value();
   // Holds the server's only stream until the command has been refused once.
   auto held = std::make_unique<client::SceneStream>(client.get(), "holder");

@@ -18,16 +18,7 @@
 namespace mambabev {
 namespace {
 
-// Waits until the server reports SERVING (the model is loaded); false after 60 s.
-bool AwaitServing(client::MambaBevClient& client) {
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (absl::Now() < deadline) {
-    absl::StatusOr<bool> health = client.CheckHealth();
-    if (health.ok() && *health) return true;
-    absl::SleepFor(absl::Milliseconds(100));
-  }
-  return false;
-}
+using testing::AwaitServing;
 
 TEST(ServerBinaryTest, ServesADetectAndExitsCleanlyOnSigterm) {
   testing::ServerProcess process;

@@ -4,14 +4,19 @@
 
 #include <gtest/gtest.h>
 
+#include <map>
 #include <memory>
 #include <string>
 #include <utility>
 
+#include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "client/mambabev_client.h"
 #include "client/synthetic_frame.h"
 #include "model/core/config.h"
 #include "server/core/frame_validator.h"
+#include "server/core/server_observer.h"
 #include "server/core/testing/fake_model.h"
 #include "server/grpc/mambabev_server.h"
 
@@ -43,6 +48,44 @@ inline server::FakeModel* AttachFakeModel(server::MambaBevServer& server, int ca
   const absl::Status attached = server.AttachModel(std::move(model), config, "fake-weights");
   EXPECT_TRUE(attached.ok()) << attached;
   return attached.ok() ? raw : nullptr;
+}
+
+// Counts refusals and open streams as the server reports them.
+class CountingObserver : public server::ServerObserver {
+ public:
+  void OnRejected(server::RejectReason reason) override {
+    absl::MutexLock lock(&mu_);
+    ++rejected_[reason];
+  }
+  void OnStreamCount(int streams) override {
+    absl::MutexLock lock(&mu_);
+    streams_ = streams;
+  }
+  int rejected(server::RejectReason reason) {
+    absl::MutexLock lock(&mu_);
+    return rejected_[reason];
+  }
+  void AwaitNoStreams() {
+    absl::MutexLock lock(&mu_);
+    auto none = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return streams_ == 0; };
+    mu_.Await(absl::Condition(&none));
+  }
+
+ private:
+  absl::Mutex mu_;
+  std::map<server::RejectReason, int> rejected_ ABSL_GUARDED_BY(mu_);
+  int streams_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+// Waits until the server reports SERVING (its model is loaded); false after `timeout`.
+inline bool AwaitServing(client::MambaBevClient& client,
+                         absl::Duration timeout = absl::Seconds(60)) {
+  const absl::Time deadline = absl::Now() + timeout;
+  while (absl::Now() < deadline) {
+    if (client.CheckHealth().value_or(false)) return true;
+    absl::SleepFor(absl::Milliseconds(100));
+  }
+  return false;
 }
 
 inline std::unique_ptr<client::MambaBevClient> ConnectTo(int port, int max_attempts = 1) {

@@ -252,12 +252,7 @@ TEST_F(GrpcServiceTest, WatchersGetEveryResultOrCountWhatTheyMissed) {
   ASSERT_TRUE(client_->Detect(Frame("watched", 0, true)).ok());
   // The slow watcher's channel advertises a tiny receive window, so the server's writes to it
   // stall while it does not read and its buffer of 2 overflows.
-  grpc::ChannelArguments args;
-  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
-  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 1024);
-  auto slow_channel = grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(server_->port()),
-                                                grpc::InsecureChannelCredentials(), args);
-  auto slow_stub = v1::MambaBEV::NewStub(slow_channel);
+  auto slow_stub = testing::TinyWindowStub(server_->port());
   Watcher fast, slow;
   absl::Notification go;
   fast.Start(client_->stub(), "watched", 0, nullptr);
@@ -452,12 +447,7 @@ TEST_F(GrpcServiceTest, CancelDropsTheFramesNotYetRunAndANewStreamSendsThemAgain
 // results are unwritten, so it gets no more worker time; a reading stream meanwhile runs on.
 TEST_F(GrpcServiceTest, AStreamThatNeverReadsStopsRunningAtItsInFlightLimit) {
   Start();
-  grpc::ChannelArguments args;
-  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
-  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 1024);
-  auto channel = grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(server_->port()),
-                                           grpc::InsecureChannelCredentials(), args);
-  auto stub = v1::MambaBEV::NewStub(channel);
+  auto stub = testing::TinyWindowStub(server_->port());
   grpc::ClientContext context;
   context.AddMetadata(server::kSessionIdMetadataKey, "deaf");
   auto stream = stub->StreamScene(&context);

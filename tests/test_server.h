@@ -9,6 +9,10 @@
 #include <string>
 #include <utility>
 
+#include <grpcpp/create_channel.h>
+#include <grpcpp/security/credentials.h>
+#include <grpcpp/support/channel_arguments.h>
+
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
@@ -86,6 +90,16 @@ inline bool AwaitServing(client::MambaBevClient& client,
     absl::SleepFor(absl::Milliseconds(100));
   }
   return false;
+}
+
+// A stub on a channel of its own whose HTTP/2 receive window stays at 1 KiB (no BDP probing):
+// the server's writes to it stall as soon as its reader stops reading.
+inline std::unique_ptr<v1::MambaBEV::Stub> TinyWindowStub(int port) {
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 1024);
+  return v1::MambaBEV::NewStub(grpc::CreateCustomChannel(
+      "127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials(), args));
 }
 
 inline std::unique_ptr<client::MambaBevClient> ConnectTo(int port, int max_attempts = 1) {

@@ -111,7 +111,7 @@ class DetectionHeadImpl : public torch::nn::Module {
   torch::Tensor EncodeBev(const torch::Tensor& features, const LevelShapes& shapes,
                           const BatchInput& input);
   BatchOutput forward(const torch::Tensor& features, const LevelShapes& shapes,
-                      const BatchInput& input);
+                      const BatchInput& input, EndToEndHeads heads);
 
   torch::nn::Embedding bev_embedding{nullptr}, query_embedding{nullptr};
   torch::nn::Embedding row_embed{nullptr}, col_embed{nullptr};
@@ -177,7 +177,7 @@ torch::Tensor DetectionHeadImpl::EncodeBev(const torch::Tensor& features, const 
 }
 
 BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const LevelShapes& shapes,
-                                       const BatchInput& input) {
+                                       const BatchInput& input, EndToEndHeads heads) {
   const int64_t b = features.size(0), c = config_.embed_dims;
   const torch::Tensor bev = EncodeBev(features, shapes, input);
 
@@ -194,6 +194,7 @@ BatchOutput DetectionHeadImpl::forward(const torch::Tensor& features, const Leve
   out.cls_logits = ApplyBranchPerLayer(cls_branches, decoded.hidden_states);
   out.box_codes = BoxCodesFromBranch(decoded.reg_outputs, decoded.references, config_.pc_range);
   out.query_features = decoded.hidden_states[decoded.hidden_states.size(0) - 1];
+  if (heads == EndToEndHeads::kSkip) return out;
   RunEndToEndHeads(input, out);
   if (!is_training()) out.detections = Decode(out);
   return out;
@@ -232,9 +233,9 @@ MambaBEVImpl::ImageFeatures MambaBEVImpl::EncodeImages(const BatchInput& input) 
   return features;
 }
 
-BatchOutput MambaBEVImpl::forward(const BatchInput& input) {
+BatchOutput MambaBEVImpl::forward(const BatchInput& input, EndToEndHeads heads) {
   const ImageFeatures features = EncodeImages(input);
-  return head_->forward(features.flat, features.shapes, input);
+  return head_->forward(features.flat, features.shapes, input, heads);
 }
 
 torch::Tensor MambaBEVImpl::EncodeBev(const BatchInput& input) {

@@ -74,13 +74,25 @@ class PerceptionTransformerImpl;
 // transformer and the per-layer prediction branches.
 class DetectionHeadImpl;
 
+// Whether MambaBEV::forward goes on past the decoder to the end-to-end heads and decoding.
+enum class EndToEndHeads {
+  // The full output: the heads (those in the config) run on the top-scoring agents and, in eval
+  // mode, detections are decoded.
+  kRun,
+  // The raw outputs only: bev, cls_logits, box_codes and query_features are set (equal to kRun's);
+  // detections stays empty and agent_query_index, motion_positions, motion_logits and plan stay
+  // undefined, with the heads in the config or not. For training, where the trainer runs the
+  // heads itself on the training agents and decodes nothing.
+  kSkip,
+};
+
 class MambaBEVImpl : public torch::nn::Module {
  public:
   // Builds the network with freshly initialised weights (the published initialisation, drawn
   // from the caller's torch::manual_seed). Validates the config (throws ConfigError).
   explicit MambaBEVImpl(const ModelConfig& config);
 
-  BatchOutput forward(const BatchInput& input);
+  BatchOutput forward(const BatchInput& input, EndToEndHeads heads = EndToEndHeads::kRun);
 
   // The BEV encoder alone: forward(input).bev without the decoder, the prediction branches and
   // decoding ([B, bev_h * bev_w, embed_dims]). BEVFormer's history frames in training need no

@@ -281,6 +281,29 @@ TEST(MambaBEV, EndToEndPresetKeepsTheDetectionsAndAddsForecastsAndPlans) {
   }
 }
 
+TEST(MambaBEV, SkippingTheEndToEndHeadsLeavesTheDetectionOutputsAndNothingElse) {
+  const ModelConfig c = Preset("small-e2e");
+  torch::manual_seed(19);
+  MambaBEV model(c);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  const BatchInput in = RandomBatch(c, 2, 20);
+  const BatchOutput run = model->forward(in, EndToEndHeads::kRun);
+  const BatchOutput skip = model->forward(in, EndToEndHeads::kSkip);
+  EXPECT_TRUE(torch::equal(skip.bev, run.bev));
+  EXPECT_TRUE(torch::equal(skip.cls_logits, run.cls_logits));
+  EXPECT_TRUE(torch::equal(skip.box_codes, run.box_codes));
+  EXPECT_TRUE(torch::equal(skip.query_features, run.query_features));
+  EXPECT_TRUE(run.agent_query_index.defined() && run.motion_positions.defined() &&
+              run.motion_logits.defined() && run.plan.defined());
+  EXPECT_EQ(run.detections.size(), 2u);
+  EXPECT_FALSE(skip.agent_query_index.defined());
+  EXPECT_FALSE(skip.motion_positions.defined());
+  EXPECT_FALSE(skip.motion_logits.defined());
+  EXPECT_FALSE(skip.plan.defined());
+  EXPECT_TRUE(skip.detections.empty());
+}
+
 TEST(MambaBEV, EndToEndHeadWeightsSaveAndLoadWithTheRest) {
   const ModelConfig c = Preset("small-e2e");
   torch::manual_seed(14);

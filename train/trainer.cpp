@@ -164,7 +164,8 @@ absl::StatusOr<StepReport> Trainer::Step() {
   const BatchInput input = StackFrames(current, prev_bev, options_.model);
   const BatchOutput out = [&] {
     const CpuAutocastScope autocast(options_.autocast);
-    return OutputsInFloat32(model_->forward(input));
+    // AddEndToEndLosses runs the heads on the training agents: the forward pass leaves them out.
+    return OutputsInFloat32(model_->forward(input, EndToEndHeads::kSkip));
   }();
   const DetectionLoss loss =
       ComputeDetectionLoss(out.cls_logits, out.box_codes, targets, options_.loss);

@@ -9,10 +9,11 @@
 //      the BEV encoder only (MambaBEV::EncodeBev); their last BEV map is the sample's previous
 //      BEV.
 //   3. The batch of samples runs in training mode with gradients (dropout masks drawn from
-//      torch's generator seeded from (seed, i)); DetectionLoss over every decoder layer. With the
-//      motion or planning head in the config, the heads run again on the training agents
-//      (end_to_end_loss.h: the last layer's matched queries and the top-scoring others) and their
-//      losses join the total; the forward pass's own run of the heads is not used.
+//      torch's generator seeded from (seed, i)) without the end-to-end heads
+//      (EndToEndHeads::kSkip); DetectionLoss over every decoder layer. With the motion or planning
+//      head in the config, the heads then run once, on the training agents (end_to_end_loss.h:
+//      the last layer's matched queries and the top-scoring others), and their losses join the
+//      total.
 //   With TrainerOptions::autocast bfloat16, steps 2 and 3 run under CPU autocast, each pass in
 //   a scope of its own (a cast cached while gradients are off must not serve the pass that
 //   needs them), and their outputs are cast back to float32.

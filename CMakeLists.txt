@@ -26,7 +26,13 @@ find_package(Torch REQUIRED)
 find_package(OpenMP)
 
 enable_testing()
-find_package(GTest QUIET)
+# Tests are part of every full build: a missing GoogleTest fails the configure. The LibTorch-only
+# build of a GPU box (bench/gpu_run.sh) builds the model's tests only where GoogleTest exists.
+if(MAMBABEV_MODEL_ONLY)
+  find_package(GTest QUIET)
+else()
+  find_package(GTest REQUIRED)
+endif()
 
 # mambabev_add_unit_tests(<library> <dir>): every <dir>/*_test.cpp becomes one CTest executable
 # named <library>_<file stem>, linked against <library> and GoogleTest.

@@ -1,9 +1,5 @@
 # tests/: tests that cross the network or a process boundary: a real gRPC server on 127.0.0.1 (an
 # ephemeral port) in-process with the real core, and the mambabev-server binary as a subprocess.
-if(NOT GTest_FOUND)
-  return()
-endif()
-
 function(mambabev_add_e2e_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE mambabev_grpc mambabev_client GTest::gtest GTest::gtest_main)

@@ -3,4 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
-ctest --test-dir build --output-on-failure -j "$(nproc)" "$@"
+# --no-tests=error: a configure that registered no tests is a failure, not a pass.
+ctest --test-dir build --output-on-failure --no-tests=error -j "$(nproc)" "$@"

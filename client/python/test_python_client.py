@@ -8,7 +8,8 @@ same service that refuses frames and streams, to check the client's RESOURCE_EXH
 The stubs are generated from $MAMBABEV_PROTO_DIR (default: the repository's proto/).
 
 Exit status 77 (CTest's SKIP_RETURN_CODE) when Debian's python3-grpcio, python3-grpc-tools or
-python3-pil is not installed.
+python3-pil is not installed, and SecureServerBinaryTest skipped without openssl; under CI=true
+(tools/setup.sh installs all of them) each of these is a failure instead.
 """
 
 import os
@@ -23,14 +24,17 @@ import time
 import unittest
 from concurrent import futures
 
+# Under CI every dependency is installed by tools/setup.sh, so a skip would hide a missing one.
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
 try:
     import grpc
     import grpc_tools  # noqa: F401  (the stubs are generated with it)
     import PIL  # noqa: F401  (JPEG encoding)
 except ImportError as missing:
-    print(f"skipped: {missing} (install python3-grpcio python3-grpc-tools python3-pil)",
-          file=sys.stderr)
-    sys.exit(77)
+    print(f"{'failed' if IN_CI else 'skipped'}: {missing} "
+          "(install python3-grpcio python3-grpc-tools python3-pil)", file=sys.stderr)
+    sys.exit(1 if IN_CI else 77)
 
 sys.dont_write_bytecode = True  # leave no __pycache__ in the source tree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -276,6 +280,8 @@ class SecureServerBinaryTest(unittest.TestCase):
     def setUpClass(cls):
         require_server_binary()
         if shutil.which("openssl") is None:
+            if IN_CI:
+                raise FileNotFoundError("no openssl to make certificates (tools/setup.sh installs it)")
             raise unittest.SkipTest("no openssl to make certificates")
         cls.directory = tempfile.TemporaryDirectory(prefix="mambabev_py_tls_")
         cls.ca, cert, key = make_certificates(cls.directory.name)

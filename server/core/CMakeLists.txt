@@ -30,13 +30,11 @@ add_subdirectory(testing)
 
 mambabev_add_unit_tests(mambabev_server_core ${CMAKE_CURRENT_SOURCE_DIR})
 # Every unit test may use the test doubles (testing/).
-if(GTest_FOUND)
-  file(GLOB server_core_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
-  foreach(src ${server_core_tests})
-    get_filename_component(stem ${src} NAME_WE)
-    target_link_libraries(mambabev_server_core_${stem} PRIVATE mambabev_server_testing)
-  endforeach()
-endif()
+file(GLOB server_core_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
+foreach(src ${server_core_tests})
+  get_filename_component(stem ${src} NAME_WE)
+  target_link_libraries(mambabev_server_core_${stem} PRIVATE mambabev_server_testing)
+endforeach()
 # Tests encode images themselves.
 foreach(t preprocessor_test frame_validator_test jpeg_decoder_test)
   if(TARGET mambabev_server_core_${t})

@@ -8,15 +8,13 @@ set_tests_properties(convert_bevformer_test PROPERTIES TIMEOUT 300 ENVIRONMENT "
 
 # The converter end to end into the C++ model (a fixture script writes a BEVFormer-style
 # checkpoint from a model's shared parts).
-if(GTest_FOUND)
-  add_executable(convert_into_model_test convert_into_model_test.cpp)
-  target_link_libraries(convert_into_model_test PRIVATE mambabev_model GTest::gtest GTest::gtest_main)
-  target_compile_options(convert_into_model_test PRIVATE ${MAMBABEV_WARNINGS})
-  target_compile_definitions(convert_into_model_test PRIVATE
-    MAMBABEV_TORCH_PYTHON="${MAMBABEV_TORCH_PYTHON}"
-    MAMBABEV_CONVERT_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
-  target_precompile_headers(convert_into_model_test REUSE_FROM mambabev_model)
-  set_target_properties(convert_into_model_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  add_test(NAME convert_into_model_test COMMAND convert_into_model_test)
-  set_tests_properties(convert_into_model_test PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
-endif()
+add_executable(convert_into_model_test convert_into_model_test.cpp)
+target_link_libraries(convert_into_model_test PRIVATE mambabev_model GTest::gtest GTest::gtest_main)
+target_compile_options(convert_into_model_test PRIVATE ${MAMBABEV_WARNINGS})
+target_compile_definitions(convert_into_model_test PRIVATE
+  MAMBABEV_TORCH_PYTHON="${MAMBABEV_TORCH_PYTHON}"
+  MAMBABEV_CONVERT_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+target_precompile_headers(convert_into_model_test REUSE_FROM mambabev_model)
+set_target_properties(convert_into_model_test PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+add_test(NAME convert_into_model_test COMMAND convert_into_model_test)
+set_tests_properties(convert_into_model_test PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")

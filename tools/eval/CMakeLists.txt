@@ -33,7 +33,8 @@ if(TARGET mambabev_eval_eval_cli_test)
 endif()
 
 # Cross-check against an independent NumPy implementation of the devkit's algorithm (numpy.interp
-# semantics, ties, filters), registered when a python3 with NumPy is available (Debian's is).
+# semantics, ties, filters). Debian's python3 with NumPy is a requirement of the full build
+# (tools/setup.sh installs it): without it the configure fails instead of leaving the check out.
 find_program(MAMBABEV_EVAL_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MAMBABEV_EVAL_PYTHON3)
   find_program(MAMBABEV_EVAL_PYTHON3 NAMES python3)
@@ -41,10 +42,11 @@ endif()
 if(MAMBABEV_EVAL_PYTHON3)
   execute_process(COMMAND ${MAMBABEV_EVAL_PYTHON3} -c "import numpy" RESULT_VARIABLE numpy_rc
                   OUTPUT_QUIET ERROR_QUIET)
-  if(numpy_rc EQUAL 0)
-    add_test(NAME mambabev_eval_numpy_crosscheck
-             COMMAND ${MAMBABEV_EVAL_PYTHON3}
-                     ${CMAKE_CURRENT_SOURCE_DIR}/crosscheck/numpy_crosscheck.py
-                     $<TARGET_FILE:mambabev-eval> --samples=40 --seed=1)
-  endif()
 endif()
+if(NOT MAMBABEV_EVAL_PYTHON3 OR NOT numpy_rc EQUAL 0)
+  message(FATAL_ERROR "the NumPy cross-check of mambabev-eval needs python3 with NumPy "
+                      "(Debian: python3-numpy; tools/setup.sh installs it)")
+endif()
+add_test(NAME mambabev_eval_numpy_crosscheck
+         COMMAND ${MAMBABEV_EVAL_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/crosscheck/numpy_crosscheck.py
+                 $<TARGET_FILE:mambabev-eval> --samples=40 --seed=1)

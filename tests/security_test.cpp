@@ -2,14 +2,20 @@
 // loopback with the real core and FakeModel.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include <grpcpp/create_channel.h>
+#include <grpcpp/security/credentials.h>
+
+#include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
 #include "server/core/testing/fake_model.h"
+#include "server/grpc/tenant_auth.h"
 #include "tests/test_certs.h"
 #include "tests/test_server.h"
 
@@ -192,6 +198,72 @@ TEST_F(SecurityTest, ATenantCannotSeeContinueEndOrListAnotherTenantsSession) {
   EXPECT_EQ(beta->DescribeSession("shared-id")->frames_processed(), 1);
   EXPECT_TRUE(beta->EndSession("shared-id").ok());
   EXPECT_TRUE(alpha->DescribeSession("shared-id").ok());
+}
+
+// WatchSession's status with `token`'s tenant: the first event's read fails and Finish says why.
+grpc::Status WatchStatus(int port, const std::string& token, const std::string& session) {
+  auto stub = v1::MambaBEV::NewStub(grpc::CreateChannel("127.0.0.1:" + std::to_string(port),
+                                                        grpc::InsecureChannelCredentials()));
+  grpc::ClientContext context;
+  context.AddMetadata(server::kAuthorizationMetadataKey, "Bearer " + token);
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  v1::WatchRequest request;
+  request.set_session_id(session);
+  std::unique_ptr<grpc::ClientReader<v1::WatchEvent>> reader =
+      stub->WatchSession(&context, request);
+  v1::WatchEvent event;
+  while (reader->Read(&event)) {
+  }
+  return reader->Finish();
+}
+
+// Watching another tenant's session is refused exactly as watching one that never existed.
+TEST_F(SecurityTest, ATenantCannotWatchAnotherTenantsSession) {
+  ASSERT_TRUE(Start(WithTokens()).ok());
+  ASSERT_TRUE(ClientWithToken("alpha-secret-token")->Detect(Frame("shared-id", 0, true)).ok());
+  const grpc::Status other = WatchStatus(server_->port(), "beta-secret-token", "shared-id");
+  const grpc::Status ghost = WatchStatus(server_->port(), "alpha-secret-token", "ghost-id");
+  EXPECT_EQ(other.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(ghost.error_code(), grpc::StatusCode::NOT_FOUND);
+  std::string expected = ghost.error_message();
+  const size_t at = expected.find("ghost-id");
+  ASSERT_NE(at, std::string::npos) << expected;
+  expected.replace(at, 8, "shared-id");
+  EXPECT_EQ(other.error_message(), expected);
+}
+
+// Without tokens the tenant header names the tenant, so it follows the tokens file's tenant rule:
+// anything else is refused on every call before it reaches a session.
+TEST_F(SecurityTest, AnOpenServerRefusesATenantHeaderOutsideTheTenantRule) {
+  ASSERT_TRUE(Start(testing::LoopbackOptions(kCameras)).ok());
+  for (const std::string& tenant : {std::string("two words"), std::string("a/b"),
+                                    std::string("semi;colon"), std::string(65, 'x')}) {
+    auto client = ClientWithToken("", tenant);
+    absl::Status info = client->GetModelInfo().status();
+    EXPECT_EQ(info.code(), absl::StatusCode::kInvalidArgument) << tenant;
+    EXPECT_EQ(info.message(),
+              absl::StrCat("x-mambabev-tenant metadata must be 1-64 characters of [A-Za-z0-9._-] "
+                           "(was a value of ",
+                           tenant.size(), " characters)"));
+    EXPECT_EQ(client->Detect(Frame("s", 0, true)).status().code(),
+              absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(client->ListSessions().status().code(), absl::StatusCode::kInvalidArgument);
+    client::SceneStream stream(client.get(), "s");
+    stream.Send(Frame("s", 0, true));
+    stream.CloseSend();
+    v1::FrameResult r;
+    EXPECT_FALSE(stream.Read(&r));
+    EXPECT_EQ(stream.Finish().code(), absl::StatusCode::kInvalidArgument);
+  }
+  EXPECT_TRUE(server_->sessions()->List("").empty());
+  // At the edges of the rule: 64 characters, every allowed kind, and no header at all.
+  for (const std::string& tenant : {std::string(64, 'x'), std::string("Az09._-"), std::string()}) {
+    EXPECT_TRUE(ClientWithToken("", tenant)
+                    ->Detect(Frame("s-" + std::to_string(tenant.size()), 0, true))
+                    .ok())
+        << tenant;
+  }
+  EXPECT_EQ(server_->sessions()->List(std::string(64, 'x')).size(), 1u);
 }
 
 TEST_F(SecurityTest, StreamsBeyondTheLimitAreResourceExhaustedAndTheSlotFreesWhenOneEnds) {

@@ -83,7 +83,7 @@ void MambaBevService::GiveFrameBytes(int64_t bytes) {
 absl::StatusOr<std::string> MambaBevService::Authenticate(
     const grpc::CallbackServerContext& context) const {
   absl::StatusOr<std::string> tenant = auth_.Authenticate(context);
-  if (!tenant.ok()) hub_->OnUnauthenticated();
+  if (absl::IsUnauthenticated(tenant.status())) hub_->OnUnauthenticated();
   return tenant;
 }
 

@@ -52,7 +52,8 @@ absl::StatusOr<TenantAuthenticator> TenantAuthenticator::FromTokensText(absl::st
           "line ", line_number, ": expected \"<token> <tenant>\" with a tenant of 1-64 "
           "characters [A-Za-z0-9._-]"));
     }
-    if (!auth.tenants_.emplace(Sha256Hex(std::string_view(fields[0].data(), fields[0].size())), std::string(fields[1])).second) {
+    const std::string digest = Sha256Hex(std::string_view(fields[0].data(), fields[0].size()));
+    if (!auth.tenants_.emplace(digest, std::string(fields[1])).second) {
       return absl::InvalidArgumentError(
           absl::StrCat("line ", line_number, ": the token is listed twice"));
     }
@@ -78,7 +79,15 @@ absl::StatusOr<std::string> TenantAuthenticator::Authenticate(
 
 absl::StatusOr<std::string> TenantAuthenticator::Authenticate(
     const std::string* authorization, const std::string& tenant_metadata) const {
-  if (open()) return tenant_metadata;
+  if (open()) {
+    if (!tenant_metadata.empty() && !ValidTenant(tenant_metadata)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(kTenantMetadataKey,
+                       " metadata must be 1-64 characters of [A-Za-z0-9._-] (was a value of ",
+                       tenant_metadata.size(), " characters)"));
+    }
+    return tenant_metadata;
+  }
   if (authorization == nullptr) {
     return absl::UnauthenticatedError(
         "this server requires \"authorization: Bearer <token>\" metadata");

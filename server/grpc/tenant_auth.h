@@ -1,7 +1,9 @@
 // Who is calling: maps a call's bearer token to its tenant.
 //
 // Open (no tokens configured): every call is accepted and its tenant is the kTenantMetadataKey
-// metadata ("" when absent) — for a trusted network or a proxy that authenticates.
+// metadata ("" when absent) — for a trusted network or a proxy that authenticates. A tenant given
+// there follows the tokens file's rule (below); any other value is INVALID_ARGUMENT, so no
+// unchecked string becomes a session key.
 // With tokens: a call must carry `authorization: Bearer <token>` naming a configured token; its
 // tenant is the token's, and kTenantMetadataKey is ignored. Tokens are kept as SHA-256 digests
 // (base/sha256.h) and looked up by digest, so the lookup's timing does not depend on how much of
@@ -36,7 +38,7 @@ class TenantAuthenticator {
 
   bool open() const { return tenants_.empty(); }
   // The call's tenant; UNAUTHENTICATED when tokens are configured and the call has none or an
-  // unknown one.
+  // unknown one; INVALID_ARGUMENT when open and the tenant metadata breaks the tenant rule.
   absl::StatusOr<std::string> Authenticate(const grpc::CallbackServerContext& context) const;
   // The same on the raw metadata values (an absent header is nullptr).
   absl::StatusOr<std::string> Authenticate(const std::string* authorization,

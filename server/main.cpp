@@ -4,8 +4,11 @@
 // trained model directory, or a preset or JSON config with trained or seeded random weights),
 // turns SERVING, and runs until SIGTERM or SIGINT; then health
 // NOT_SERVING, drain (every accepted frame answered), shut down within --shutdown_grace_ms, exit 0.
+#include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
+#include <future>
 #include <iostream>
 #include <memory>
 #include <optional>
@@ -22,7 +25,6 @@
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
-#include "server/core/openmp_pools.h"
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
 #include "server/metrics/prometheus_metrics.h"
@@ -185,25 +187,47 @@ absl::StatusOr<ModelLoaderOptions> LoaderOptionsFromFlags() {
   return loader;
 }
 
-// Loads the model on a thread that exits before serving starts (openmp_pools.h: the worker's
-// OpenMP pool must be the process's only one).
+// Loads the model and attaches it (warm-up included). Runs on the loader thread of
+// LoadOrStop, which exits before serving starts (openmp_pools.h: the worker's OpenMP pool must
+// be the process's only one).
 absl::Status LoadAndAttach(MambaBevServer& server) {
-  return RunOnExitingThread([&server]() -> absl::Status {
-    absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
-    if (!loader.ok()) return loader.status();
-    absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
-    if (!loaded.ok()) return loaded.status();
-    const ModelConfig config = loaded->config;
-    const std::string identity = loaded->weights_identity;
-    MambaBevModelOptions model_options;
-    model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
-    model_options.device = absl::GetFlag(FLAGS_device);
-    model_options.dtype = absl::GetFlag(FLAGS_dtype);
-    absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
-        MambaBevInferenceModel::Create(*std::move(loaded), model_options);
-    if (!model.ok()) return model.status();
-    return server.AttachModel(*std::move(model), config, identity);
-  });
+  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
+  if (!loader.ok()) return loader.status();
+  absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
+  if (!loaded.ok()) return loaded.status();
+  const ModelConfig config = loaded->config;
+  const std::string identity = loaded->weights_identity;
+  MambaBevModelOptions model_options;
+  model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
+  model_options.device = absl::GetFlag(FLAGS_device);
+  model_options.dtype = absl::GetFlag(FLAGS_dtype);
+  absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
+      MambaBevInferenceModel::Create(*std::move(loaded), model_options);
+  if (!model.ok()) return model.status();
+  return server.AttachModel(*std::move(model), config, identity);
+}
+
+// Runs LoadAndAttach on a thread of its own while this thread waits for one of `signals`
+// (blocked in every thread). A signal during the load ends the process at once with exit 0,
+// without waiting for the load: nothing has been accepted yet, since the service answers
+// UNAVAILABLE until a model is attached. Otherwise returns the load's status, the loader thread
+// joined (its OpenMP pool gone).
+absl::Status LoadOrStop(MambaBevServer& server, const sigset_t& signals) {
+  std::promise<absl::Status> done;
+  std::future<absl::Status> result = done.get_future();
+  std::thread loader([&server, &done] { done.set_value(LoadAndAttach(server)); });
+  const timespec poll = {0, 50'000'000};  // 50 ms
+  while (result.wait_for(std::chrono::seconds(0)) != std::future_status::ready) {
+    const int signal_number = sigtimedwait(&signals, nullptr, &poll);
+    if (signal_number > 0) {
+      std::fprintf(stderr, "mambabev-server: signal %d while loading the model; stopped\n",
+                   signal_number);
+      std::fflush(stderr);
+      std::_Exit(0);
+    }
+  }
+  loader.join();
+  return result.get();
 }
 
 int Run() {
@@ -241,7 +265,7 @@ int Run() {
   }
   std::fprintf(stderr, "mambabev-server: listening on port %d, loading the model...\n",
                (*server)->port());
-  absl::Status attached = LoadAndAttach(**server);
+  absl::Status attached = LoadOrStop(**server, signals);
   if (!attached.ok()) {
     std::fprintf(stderr, "mambabev-server: %s\n", attached.ToString().c_str());
     (*server)->Shutdown(absl::Now());

@@ -170,6 +170,17 @@ void SigtermUnderLoad(int64_t shutdown_grace_ms) {
 }
 
 // A 3 s grace: on a quiet machine the drain finishes in time; on a loaded one it may not.
+// SIGTERM while the model loads ends the server at once with exit 0 instead of after the load:
+// the base preset's random initialisation and warm-up on this CPU take far longer than the 10 s
+// allowed here.
+TEST(ServerBinaryTest, SigtermDuringTheModelLoadStopsWithoutWaitingForIt) {
+  testing::ServerProcess process;
+  const int port = process.Start({"--metrics_listen=", "--preset=base", "--threads=1"});
+  ASSERT_GT(port, 0) << process.log();
+  EXPECT_EQ(process.Stop(SIGTERM, absl::Seconds(10)), 0);
+  EXPECT_NE(process.RestOfLog().find("while loading the model; stopped"), std::string::npos);
+}
+
 // The command-line rules of every binary (base/command_line.h): a flag given twice, one the
 // server does not take and a positional argument each end it with exit code 2 and a message
 // naming the argument, before anything listens.

@@ -77,6 +77,22 @@ class SecurityTest : public ::testing::Test {
     return Client(o);
   }
 
+  // Every call but health, and a stream's first frame, end with `code` for `client`.
+  void ExpectEveryCallRefused(client::MambaBevClient& client, absl::StatusCode code) {
+    EXPECT_EQ(client.GetModelInfo().status().code(), code);
+    EXPECT_EQ(client.ListSessions().status().code(), code);
+    EXPECT_EQ(client.Detect(Frame("s", 0, true)).status().code(), code);
+    EXPECT_EQ(client.DescribeSession("s").status().code(), code);
+    EXPECT_EQ(client.GetLatest("s").status().code(), code);
+    EXPECT_EQ(client.EndSession("s").status().code(), code);
+    client::SceneStream stream(&client, "s");
+    stream.Send(Frame("s", 0, true));
+    stream.CloseSend();
+    v1::FrameResult r;
+    EXPECT_FALSE(stream.Read(&r));
+    EXPECT_EQ(stream.Finish().code(), code);
+  }
+
   v1::Frame Frame(const std::string& session, int index, bool start) {
     v1::ModelInfo info = *server_->model_info();
     return testing::SceneFrame(info, session, index, start);
@@ -147,20 +163,7 @@ TEST_F(SecurityTest, StartRefusesHalfATlsPairAndUnreadableFiles) {
 TEST_F(SecurityTest, EveryCallWithoutAValidTokenIsUnauthenticated) {
   ASSERT_TRUE(Start(WithTokens()).ok());
   for (const std::string& token : {std::string(), std::string("not-a-token")}) {
-    auto client = ClientWithToken(token);
-    EXPECT_EQ(client->GetModelInfo().status().code(), absl::StatusCode::kUnauthenticated);
-    EXPECT_EQ(client->ListSessions().status().code(), absl::StatusCode::kUnauthenticated);
-    EXPECT_EQ(client->Detect(Frame("s", 0, true)).status().code(),
-              absl::StatusCode::kUnauthenticated);
-    EXPECT_EQ(client->DescribeSession("s").status().code(), absl::StatusCode::kUnauthenticated);
-    EXPECT_EQ(client->GetLatest("s").status().code(), absl::StatusCode::kUnauthenticated);
-    EXPECT_EQ(client->EndSession("s").status().code(), absl::StatusCode::kUnauthenticated);
-    client::SceneStream stream(client.get(), "s");
-    stream.Send(Frame("s", 0, true));
-    stream.CloseSend();
-    v1::FrameResult r;
-    EXPECT_FALSE(stream.Read(&r));
-    EXPECT_EQ(stream.Finish().code(), absl::StatusCode::kUnauthenticated);
+    ExpectEveryCallRefused(*ClientWithToken(token), absl::StatusCode::kUnauthenticated);
   }
   // Health stays open for probes.
   absl::StatusOr<bool> health = ClientWithToken("")->CheckHealth();
@@ -245,15 +248,7 @@ TEST_F(SecurityTest, AnOpenServerRefusesATenantHeaderOutsideTheTenantRule) {
               absl::StrCat("x-mambabev-tenant metadata must be 1-64 characters of [A-Za-z0-9._-] "
                            "(was a value of ",
                            tenant.size(), " characters)"));
-    EXPECT_EQ(client->Detect(Frame("s", 0, true)).status().code(),
-              absl::StatusCode::kInvalidArgument);
-    EXPECT_EQ(client->ListSessions().status().code(), absl::StatusCode::kInvalidArgument);
-    client::SceneStream stream(client.get(), "s");
-    stream.Send(Frame("s", 0, true));
-    stream.CloseSend();
-    v1::FrameResult r;
-    EXPECT_FALSE(stream.Read(&r));
-    EXPECT_EQ(stream.Finish().code(), absl::StatusCode::kInvalidArgument);
+    ExpectEveryCallRefused(*client, absl::StatusCode::kInvalidArgument);
   }
   EXPECT_TRUE(server_->sessions()->List("").empty());
   // At the edges of the rule: 64 characters, every allowed kind, and no header at all.

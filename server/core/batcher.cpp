@@ -27,11 +27,11 @@ struct Batcher::PendingFrame {
   int64_t preprocess_us = 0;
 };
 
-namespace {
-
 absl::Status CancelledBeforeRunning() {
   return absl::CancelledError("the call was cancelled before this frame ran");
 }
+
+namespace {
 
 int64_t Micros(absl::Duration d) { return std::max<int64_t>(0, absl::ToInt64Microseconds(d)); }
 

@@ -92,6 +92,9 @@ struct BatcherOptions {
   int max_consecutive_failures = 3;
 };
 
+// The answer to a frame whose call was cancelled before the frame ran (CANCELLED).
+absl::Status CancelledBeforeRunning();
+
 class Batcher {
  public:
   using Callback = std::function<void(absl::StatusOr<FrameResult>)>;

@@ -136,10 +136,20 @@ void StreamSceneReactor::OnDecoded() {
     decoding_ = held_.has_value();
     next.swap(held_);
   }
-  if (next.has_value()) {
-    SubmitFrame(next->sequence, std::move(next->request), next->bytes);
-  } else {
+  if (!next.has_value()) {
     Pump();  // a read may have waited for the held frame to leave
+  } else if (call_cancelled_->load()) {
+    // The call was cancelled while the frame was held: it is answered as the batcher answers a
+    // cancelled frame, without entering the session's queue, where it would hold a place that a
+    // client resuming the session in a new stream may already need.
+    service_->GiveFrameBytes(next->bytes);
+    Complete(next->sequence, ErrorResult(next->request.session_id, next->request.timestamp_us,
+                                         CancelledBeforeRunning(),
+                                         service_->options().overload_retry_delay_ms));
+    OnDecoded();
+    Unpin();
+  } else {
+    SubmitFrame(next->sequence, std::move(next->request), next->bytes);
   }
 }
 

@@ -8,6 +8,8 @@
 // submitted at once unless the stream's previous frame is still being decoded: then it is held
 // (one at most; no read starts meanwhile) and submitted when that verdict arrives, so a frame
 // whose images are refused never makes the next one OUT_OF_RANGE (Batcher::Submit's `decoded`).
+// If the call is cancelled meanwhile, the held frame is answered CANCELLED without entering the
+// session's queue.
 // The next read starts only while fewer than max_frames_in_flight_per_stream frames are
 // unanswered or unwritten. Results arrive from the core's callbacks (worker thread) into ordered
 // slots; the filled prefix moves to the write queue.
@@ -70,7 +72,8 @@ class StreamSceneReactor final
   // Hands `request` (slot `sequence`, pinned, `bytes` taken from the frame budget) to the core;
   // the caller has set decoding_.
   void SubmitFrame(uint64_t sequence, FrameRequest request, int64_t bytes);
-  // The previous frame's decode verdict: submits the held frame, if any, else lets reads go on.
+  // The previous frame's decode verdict: submits the held frame (answers it CANCELLED if the call
+  // was cancelled), if any, else lets reads go on.
   void OnDecoded();
   // Stores the result of the frame with sequence number `sequence` and writes what is in order.
   void Complete(uint64_t sequence, v1::FrameResult result);

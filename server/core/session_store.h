@@ -180,6 +180,8 @@ class SessionStore {
   // Sessions alive now, without a lock (the batcher reads it while holding its own): it may lag
   // a start or end that another thread is making.
   int live_sessions() const { return live_sessions_.load(std::memory_order_relaxed); }
+  // The effective session limit: min(max_sessions, max_state_bytes / state_bytes_per_session()).
+  int capacity() const { return capacity_; }
   const SessionStoreOptions& options() const { return options_; }
 
  private:

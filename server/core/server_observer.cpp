@@ -18,6 +18,10 @@ const char* ToString(RejectReason reason) {
       return "session_queue_full";
     case RejectReason::kSessionsFull:
       return "sessions_full";
+    case RejectReason::kTenantSessionsFull:
+      return "tenant_sessions_full";
+    case RejectReason::kTenantQueueFull:
+      return "tenant_queue_full";
     case RejectReason::kRateLimited:
       return "rate_limited";
     case RejectReason::kFrameBytesFull:
@@ -68,6 +72,8 @@ absl::StatusCode StatusCodeOf(RejectReason reason) {
     case RejectReason::kQueueFull:
     case RejectReason::kSessionQueueFull:
     case RejectReason::kSessionsFull:
+    case RejectReason::kTenantSessionsFull:
+    case RejectReason::kTenantQueueFull:
     case RejectReason::kRateLimited:
     case RejectReason::kFrameBytesFull:
       return absl::StatusCode::kResourceExhausted;

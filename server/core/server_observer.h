@@ -26,6 +26,8 @@ enum class RejectReason {
   kQueueFull,         // RESOURCE_EXHAUSTED: max_queued_frames reached
   kSessionQueueFull,  // RESOURCE_EXHAUSTED: max_queued_frames_per_session reached
   kSessionsFull,      // RESOURCE_EXHAUSTED: no room for a new session
+  kTenantSessionsFull,  // RESOURCE_EXHAUSTED: the tenant holds its session quota (tenant_quota.h)
+  kTenantQueueFull,   // RESOURCE_EXHAUSTED: the tenant holds its queued-frame quota
   kRateLimited,       // RESOURCE_EXHAUSTED: the session sends faster than its frame-rate limit
   kFrameBytesFull,    // RESOURCE_EXHAUSTED: the server holds max_frame_bytes_held of frames
   kUnavailable,       // UNAVAILABLE: draining, shut down, or the worker failed

@@ -97,6 +97,23 @@ absl::StatusOr<std::unique_ptr<SessionStore>> SessionStore::Create(const Session
   if (!(o.max_history_jump_m > 0.0)) {
     return invalid(absl::StrCat("max_history_jump_m must be positive; was ", o.max_history_jump_m));
   }
+  absl::Status quotas = o.quotas.Validate();
+  if (!quotas.ok()) return quotas;
+  auto too_small = [&](const TenantQuota& q) {
+    return q.max_state_bytes > 0 && q.max_state_bytes < o.state_bytes_per_session();
+  };
+  if (too_small(o.quotas.defaults)) {
+    return invalid(absl::StrCat("per-tenant max_state_bytes must hold at least one session's state (",
+                                o.state_bytes_per_session(), " bytes); was ",
+                                o.quotas.defaults.max_state_bytes));
+  }
+  for (const auto& [tenant, unused] : o.quotas.overrides) {
+    if (too_small(o.quotas.For(tenant))) {
+      return invalid(absl::StrCat("tenant \"", tenant, "\": max_state_bytes must hold at least one "
+                                  "session's state (", o.state_bytes_per_session(), " bytes); was ",
+                                  o.quotas.For(tenant).max_state_bytes));
+    }
+  }
   return std::unique_ptr<SessionStore>(new SessionStore(o, clock, observer));
 }
 
@@ -131,7 +148,7 @@ absl::StatusOr<SessionHandle> SessionStore::Admit(const FrameRequest& frame, int
           "evicted or idle too long, or served by another replica): restart the scene by sending "
           "this frame with start_of_scene=true"));
     }
-    absl::Status room = MakeRoomLocked(reason);
+    absl::Status room = MakeRoomLocked(frame.tenant, reason);
     if (!room.ok()) return room;
     auto session = std::make_shared<SessionState>();
     session->tenant = frame.tenant;
@@ -140,6 +157,7 @@ absl::StatusOr<SessionHandle> SessionStore::Admit(const FrameRequest& frame, int
     session->rate_tokens = options_.rate_burst_frames();
     session->rate_refilled = now;
     it = sessions_.emplace(key, std::move(session)).first;
+    ++tenant_sessions_[frame.tenant];
     ++counters_.sessions_created;
     observer_->OnSessionStarted();
     SessionCountChangedLocked();
@@ -180,28 +198,72 @@ double SessionStore::RateTokensLocked(const SessionState& s, absl::Time now) con
   return std::min(options_.rate_burst_frames(), s.rate_tokens + std::max(0.0, refill));
 }
 
-absl::Status SessionStore::MakeRoomLocked(RejectReason* reason) {
-  while (static_cast<int>(sessions_.size()) >= capacity_) {
-    const char* why = "the server's session limit is reached and new sessions are refused";
-    if (options_.when_full == SessionsFullPolicy::kEvictLruIdle) {
-      auto lru = sessions_.end();
-      for (auto it = sessions_.begin(); it != sessions_.end(); ++it) {
-        if (!it->second->unfinished.empty()) continue;
-        if (lru == sessions_.end() || it->second->last_active < lru->second->last_active) lru = it;
+int SessionStore::TenantCapacity(const std::string& tenant) const {
+  const TenantQuota q = options_.quotas.For(tenant);
+  int64_t limit = capacity_;
+  if (q.max_sessions > 0) limit = std::min<int64_t>(limit, q.max_sessions);
+  if (q.max_state_bytes > 0) limit = std::min(limit, q.max_state_bytes / options_.state_bytes_per_session());
+  return static_cast<int>(limit);
+}
+
+int SessionStore::TenantSessions(const std::string& tenant) const {
+  absl::ReaderMutexLock lock(&mu_);
+  return TenantSessionsLocked(tenant);
+}
+
+int SessionStore::TenantSessionsLocked(const std::string& tenant) const {
+  auto it = tenant_sessions_.find(tenant);
+  return it == tenant_sessions_.end() ? 0 : it->second;
+}
+
+template <typename Eligible>
+std::map<SessionStore::Key, SessionHandle>::iterator SessionStore::LruIdleLocked(Eligible eligible) {
+  auto lru = sessions_.end();
+  for (auto it = sessions_.begin(); it != sessions_.end(); ++it) {
+    const SessionState& s = *it->second;
+    if (!s.unfinished.empty() || !eligible(s)) continue;
+    if (lru == sessions_.end() || s.last_active < lru->second->last_active) lru = it;
+  }
+  return lru;
+}
+
+absl::Status SessionStore::MakeRoomLocked(const std::string& tenant, RejectReason* reason) {
+  const int tenant_capacity = TenantCapacity(tenant);
+  while (true) {
+    const int own = TenantSessionsLocked(tenant);
+    // A tenant without a quota of its own below the server's is limited by the server's only.
+    const bool tenant_full = tenant_capacity < capacity_ && own >= tenant_capacity;
+    const bool server_full = static_cast<int>(sessions_.size()) >= capacity_;
+    if (!tenant_full && !server_full) return absl::OkStatus();
+    const bool evict = options_.when_full == SessionsFullPolicy::kEvictLruIdle;
+    if (evict) {
+      auto victim = LruIdleLocked([&](const SessionState& s) { return s.tenant == tenant; });
+      if (victim == sessions_.end() && !tenant_full) {
+        victim = LruIdleLocked(
+            [&](const SessionState& s) { return TenantSessionsLocked(s.tenant) >= own + 2; });
       }
-      if (lru != sessions_.end()) {
-        EndLocked(lru->first, SessionEndReason::kLruEviction);
+      if (victim != sessions_.end()) {
+        EndLocked(victim->first, SessionEndReason::kLruEviction);
         continue;
       }
-      why = "the server's session limit is reached and every session is busy";
+    }
+    const char* state = evict ? "every session that could make room is busy"
+                              : "new sessions are refused";
+    if (tenant_full) {
+      SetReason(reason, RejectReason::kTenantSessionsFull);
+      const TenantQuota q = options_.quotas.For(tenant);
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "tenant \"", tenant, "\" holds its limit of ", tenant_capacity, " sessions (max_sessions ",
+          q.max_sessions, ", max_state_bytes ", q.max_state_bytes,
+          " per tenant; 0: the server's) and ", state, "; end a session or retry later"));
     }
     SetReason(reason, RejectReason::kSessionsFull);
     return absl::ResourceExhaustedError(absl::StrCat(
-        why, " (", capacity_, " sessions: max_sessions ", options_.max_sessions, ", max_state_bytes ",
+        "the server's session limit is reached and ", state, " (", capacity_,
+        " sessions: max_sessions ", options_.max_sessions, ", max_state_bytes ",
         options_.max_state_bytes, " at ", options_.state_bytes_per_session(),
         " bytes each); retry later"));
   }
-  return absl::OkStatus();
 }
 
 absl::StatusOr<SessionStep> SessionStore::BeginStep(const SessionHandle& session,
@@ -286,6 +348,8 @@ void SessionStore::EndLocked(const Key& key, SessionEndReason reason) {
   observer_->OnSessionEnded(ended.tenant, ended.session_id, reason);
   it->second->ended = true;
   it->second->bev = at::Tensor();  // free the map now, even if queued frames hold the handle
+  auto tenant = tenant_sessions_.find(ended.tenant);
+  if (--tenant->second == 0) tenant_sessions_.erase(tenant);
   sessions_.erase(it);
   ++counters_.sessions_ended[reason];
   SessionCountChangedLocked();

@@ -16,9 +16,14 @@
 //     this session; the code is distinct from malformed-frame INVALID_ARGUMENT);
 //   - the session already has max_queued_per_session frames admitted and unfinished:
 //     RESOURCE_EXHAUSTED;
-//   - a new session when the store is full (max_sessions, or max_state_bytes at
-//     state_bytes_per_session() each): kEvictLruIdle evicts the least recently active session
-//     with no admitted, unfinished frame; kRefuseNew, or no idle session: RESOURCE_EXHAUSTED.
+//   - a new session when its tenant holds its quota (quotas: sessions, or state bytes at
+//     state_bytes_per_session() each) or the store is full (max_sessions, or max_state_bytes):
+//     kEvictLruIdle evicts a session with no admitted, unfinished frame, the least recently active
+//     of the tenant's own first; only when the store is full and the tenant has none idle, the
+//     least recently active idle session of a tenant holding at least two more sessions than the
+//     new session's tenant (so a tenant never evicts one that holds fewer or as many sessions as
+//     it will). kRefuseNew, or no such session: RESOURCE_EXHAUSTED (tenant_sessions_full when the
+//     tenant's quota binds, else sessions_full).
 //
 // History (BeginStep): the previous map is used unless the frame has start_of_scene, the session
 // has no committed frame, the gap since the previous committed frame exceeds max_history_gap_us,
@@ -55,6 +60,7 @@
 #include "server/core/clock.h"
 #include "server/core/frame.h"
 #include "server/core/server_observer.h"
+#include "server/core/tenant_quota.h"
 
 namespace mambabev::server {
 
@@ -88,6 +94,9 @@ struct SessionStoreOptions {
   // Most frames per second one session may send (clock time, a token bucket holding one second's
   // worth, at least one frame). Faster frames are refused RESOURCE_EXHAUSTED. 0: no limit.
   double max_frames_per_second = 50.0;
+  // Per-tenant limits (sessions and state bytes here; queued frames in the batcher). A per-tenant
+  // max_state_bytes, where set, must hold at least one session's state.
+  TenantQuotas quotas;
 
   int64_t state_bytes_per_session() const { return bev_elements * (fp16_state ? 2 : 4); }
   double rate_burst_frames() const { return std::max(1.0, max_frames_per_second); }
@@ -182,13 +191,25 @@ class SessionStore {
   int live_sessions() const { return live_sessions_.load(std::memory_order_relaxed); }
   // The effective session limit: min(max_sessions, max_state_bytes / state_bytes_per_session()).
   int capacity() const { return capacity_; }
+  // The effective session limit of `tenant`: its quota's, within capacity().
+  int TenantCapacity(const std::string& tenant) const;
+  // Live sessions of `tenant`.
+  int TenantSessions(const std::string& tenant) const;
   const SessionStoreOptions& options() const { return options_; }
 
  private:
   using Key = std::pair<std::string, std::string>;  // tenant, session id
 
   SessionStore(const SessionStoreOptions& options, Clock* clock, ServerObserver* observer);
-  absl::Status MakeRoomLocked(RejectReason* reason) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Makes room for a new session of `tenant` (see the file comment's admission rules).
+  absl::Status MakeRoomLocked(const std::string& tenant, RejectReason* reason)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The least recently active session with nothing unfinished among those `eligible` accepts;
+  // sessions_.end() if none.
+  template <typename Eligible>
+  std::map<Key, SessionHandle>::iterator LruIdleLocked(Eligible eligible)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  int TenantSessionsLocked(const std::string& tenant) const ABSL_SHARED_LOCKS_REQUIRED(mu_);
   // The session's frame-rate tokens at `now` (1 when unlimited).
   double RateTokensLocked(const SessionState& s, absl::Time now) const
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -206,6 +227,7 @@ class SessionStore {
 
   mutable absl::Mutex mu_;
   std::map<Key, SessionHandle> sessions_ ABSL_GUARDED_BY(mu_);
+  std::map<std::string, int> tenant_sessions_ ABSL_GUARDED_BY(mu_);  // live sessions; absent: 0
   SessionCounters counters_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   std::atomic<int> live_sessions_{0};  // sessions_.size(), written under mu_

@@ -253,10 +253,119 @@ TEST_F(SessionStoreTest, FullStoreEvictsLeastRecentlyUsedIdleSession) {
   RejectReason reason = RejectReason::kUnavailable;
   const absl::Status s = store_->Admit(TestFrame("d", 1, true), kQueue, &reason).status();
   EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted);
-  EXPECT_NE(s.message().find("every session is busy"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("every session that could make room is busy"), std::string::npos)
+      << s.message();
   EXPECT_EQ(reason, RejectReason::kSessionsFull);
   EXPECT_EQ(Snapshot(*store_, "", "a"), a_before);
   EXPECT_EQ(CountersSnapshot(*store_), counters_before);
+}
+
+FrameRequest TenantFrame(const std::string& tenant, const std::string& session, int64_t t,
+                         bool start) {
+  FrameRequest f = TestFrame(session, t, start);
+  f.tenant = tenant;
+  return f;
+}
+
+TEST_F(SessionStoreTest, ATenantAtItsQuotaEvictsOnlyItsOwnIdleSessions) {
+  SessionStoreOptions o = SmallOptions();
+  o.max_sessions = 8;
+  o.quotas.defaults.max_sessions = 2;
+  Make(o);
+  RunFrame(TenantFrame("quiet", "q1", 1, true), 1.0f);  // the least recently active of all
+  clock_.Advance(absl::Seconds(1));
+  for (int i = 0; i < 5; ++i) {
+    RunFrame(TenantFrame("noisy", absl::StrCat("n", i), 1, true), 1.0f);
+    clock_.Advance(absl::Seconds(1));
+  }
+  // Each of the noisy tenant's new sessions past its two evicted its own oldest.
+  EXPECT_EQ(store_->TenantSessions("noisy"), 2);
+  EXPECT_EQ(store_->List("noisy").front().session_id, "n3");
+  EXPECT_EQ(store_->TenantSessions("quiet"), 1);
+  EXPECT_TRUE(store_->Describe("quiet", "q1").ok());
+  EXPECT_EQ(store_->counters().sessions_ended.at(SessionEndReason::kLruEviction), 3);
+}
+
+TEST_F(SessionStoreTest, ATenantAtItsQuotaWithNothingIdleIsRefusedAndOthersStillStart) {
+  SessionStoreOptions o = SmallOptions();
+  o.max_sessions = 4;
+  o.quotas.defaults.max_sessions = 3;
+  o.quotas.overrides["noisy"].max_sessions = 2;
+  Make(o);
+  EXPECT_EQ(store_->TenantCapacity("noisy"), 2);
+  EXPECT_EQ(store_->TenantCapacity("quiet"), 3);
+  ASSERT_TRUE(store_->Admit(TenantFrame("noisy", "n0", 1, true), kQueue).ok());
+  ASSERT_TRUE(store_->Admit(TenantFrame("noisy", "n1", 1, true), kQueue).ok());
+  const std::string counters_before = CountersSnapshot(*store_);
+  RejectReason reason = RejectReason::kUnavailable;
+  const absl::Status refused =
+      store_->Admit(TenantFrame("noisy", "n2", 1, true), kQueue, &reason).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(reason, RejectReason::kTenantSessionsFull);
+  EXPECT_NE(refused.message().find("tenant \"noisy\" holds its limit of 2 sessions"),
+            std::string::npos)
+      << refused;
+  EXPECT_EQ(CountersSnapshot(*store_), counters_before);
+  // The server has room left, and the other tenant gets it.
+  EXPECT_TRUE(store_->Admit(TenantFrame("quiet", "q0", 1, true), kQueue).ok());
+  EXPECT_TRUE(store_->Admit(TenantFrame("quiet", "q1", 1, true), kQueue).ok());
+}
+
+TEST_F(SessionStoreTest, AStateByteQuotaBindsAtWholeSessions) {
+  SessionStoreOptions o = SmallOptions();  // 32 bytes a session
+  o.quotas.defaults.max_state_bytes = 3 * 32 + 31;
+  o.when_full = SessionsFullPolicy::kRefuseNew;
+  Make(o);
+  EXPECT_EQ(store_->TenantCapacity("t"), 3);
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(store_->Admit(TenantFrame("t", absl::StrCat(i), 1, true), kQueue).ok());
+  RejectReason reason = RejectReason::kUnavailable;
+  EXPECT_EQ(store_->Admit(TenantFrame("t", "3", 1, true), kQueue, &reason).status().code(),
+            absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(reason, RejectReason::kTenantSessionsFull);
+  EXPECT_EQ(store_->TenantSessions("t"), 3);
+}
+
+TEST_F(SessionStoreTest, AFullServerTakesRoomFromTheTenantWithTwoMoreSessionsOnly) {
+  SessionStoreOptions o = SmallOptions();
+  o.max_sessions = 3;
+  Make(o);
+  RunFrame(TenantFrame("big", "b0", 1, true), 1.0f);
+  clock_.Advance(absl::Seconds(1));
+  RunFrame(TenantFrame("big", "b1", 1, true), 1.0f);
+  clock_.Advance(absl::Seconds(1));
+  RunFrame(TenantFrame("big", "b2", 1, true), 1.0f);
+  clock_.Advance(absl::Seconds(1));
+  // "small" holds none; "big" holds three (two more than small will): its oldest makes room.
+  RunFrame(TenantFrame("small", "s0", 1, true), 1.0f);
+  EXPECT_EQ(store_->Describe("big", "b0").status().code(), absl::StatusCode::kNotFound);
+  clock_.Advance(absl::Seconds(1));
+  // Now big 2, small 1: small's next session evicts its own (the only one of small's) rather
+  // than one of big's, which would leave big with as many as small.
+  RunFrame(TenantFrame("small", "s1", 1, true), 1.0f);
+  EXPECT_EQ(store_->Describe("small", "s0").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store_->TenantSessions("big"), 2);
+  clock_.Advance(absl::Seconds(1));
+  // With small's only session busy, small may not take from big (2 is not two more than 1).
+  ASSERT_TRUE(store_->Admit(TenantFrame("small", "s1", 5, false), kQueue).ok());
+  RejectReason reason = RejectReason::kUnavailable;
+  EXPECT_EQ(store_->Admit(TenantFrame("small", "s2", 1, true), kQueue, &reason).status().code(),
+            absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(reason, RejectReason::kSessionsFull);
+  // And big, with idle sessions of its own, never evicts small's.
+  RunFrame(TenantFrame("big", "b3", 1, true), 1.0f);
+  EXPECT_TRUE(store_->Describe("small", "s1").ok());
+  EXPECT_EQ(store_->TenantSessions("big"), 2);
+}
+
+TEST_F(SessionStoreTest, CreateValidatesQuotas) {
+  SessionStoreOptions o = SmallOptions();
+  o.quotas.overrides["t"].max_queued_frames = -1;
+  EXPECT_EQ(SessionStore::Create(o).status().message(),
+            "tenant \"t\": max_queued_frames must be non-negative (0: no per-tenant limit); was -1");
+  o = SmallOptions();
+  o.quotas.defaults.max_state_bytes = 31;
+  EXPECT_EQ(SessionStore::Create(o).status().message(),
+            "per-tenant max_state_bytes must hold at least one session's state (32 bytes); was 31");
 }
 
 TEST_F(SessionStoreTest, RefuseNewPolicyKeepsExistingSessions) {

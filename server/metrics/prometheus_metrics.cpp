@@ -134,6 +134,7 @@ PrometheusMetrics::PrometheusMetrics()
   for (RejectReason reason :
        {RejectReason::kInvalidFrame, RejectReason::kMissingHead, RejectReason::kUnknownSession, RejectReason::kStaleTimestamp,
         RejectReason::kQueueFull, RejectReason::kSessionQueueFull, RejectReason::kSessionsFull,
+        RejectReason::kTenantSessionsFull, RejectReason::kTenantQueueFull,
         RejectReason::kRateLimited, RejectReason::kFrameBytesFull, RejectReason::kUnavailable}) {
     rejected_.Add({{"reason", ToString(reason)}});
   }

@@ -68,6 +68,19 @@ class GrpcServiceTest : public ::testing::Test {
     return results;
   }
 
+  // Returns once the batcher has begun draining: a frame of `session` with a timestamp the
+  // session has already passed is refused OUT_OF_RANGE before then and UNAVAILABLE from then on
+  // (admission checks draining first); it is never admitted.
+  void AwaitBatcherDraining(const std::string& session) {
+    const server::FrameRequest stale = server::FrameFromProto(Frame(session, 0), "", "").value();
+    auto never_called = [](absl::StatusOr<server::FrameResult>) {
+      ADD_FAILURE() << "the stale frame was admitted";
+    };
+    while (!absl::IsUnavailable(server_->batcher()->Submit(stale, never_called))) {
+      absl::SleepFor(absl::Milliseconds(1));
+    }
+  }
+
   testing::CountingObserver streams_;  // outlives server_
   std::unique_ptr<server::MambaBevServer> server_;
   FakeModel* model_ = nullptr;
@@ -366,8 +379,10 @@ TEST_F(GrpcServiceTest, ShutdownAnswersEveryAcceptedFrameThenEndsStreamsUnavaila
   while (client_->DescribeSession("draining")->frames_queued() < 3) {
     absl::SleepFor(absl::Milliseconds(5));  // until the server has admitted all three
   }
-  std::thread shutdown([this] { server_->Shutdown(absl::Now() + absl::Milliseconds(300)); });
-  absl::SleepFor(absl::Milliseconds(400));  // past the drain deadline
+  // A drain deadline already past: Drain cancels the waiting frames in the critical section
+  // that starts it, so once it has begun no waiting frame can start, whenever the thread runs.
+  std::thread shutdown([this] { server_->Shutdown(absl::InfinitePast()); });
+  AwaitBatcherDraining("draining");
   model_->Unblock();
   std::vector<v1::FrameResult> results;
   v1::FrameResult r;

@@ -125,6 +125,15 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
                                                      queued_, " frames, max_queued_frames); "
                                                      "retry shortly"));
   }
+  const int tenant_queue = sessions_->options().quotas.For(frame.tenant).max_queued_frames;
+  auto tenant_queued = queued_by_tenant_.find(frame.tenant);
+  if (tenant_queue > 0 && tenant_queued != queued_by_tenant_.end() &&
+      tenant_queued->second >= tenant_queue) {
+    observer_->OnRejected(RejectReason::kTenantQueueFull);
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "tenant \"", frame.tenant, "\" has ", tenant_queue,
+        " frames queued (its max_queued_frames quota); retry shortly"));
+  }
   RejectReason reason = RejectReason::kUnavailable;
   absl::StatusOr<SessionHandle> session =
       sessions_->Admit(frame, options_.max_queued_frames_per_session, &reason);
@@ -142,6 +151,7 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
   PendingFrame* raw = pending.get();
   queues_[raw->session.get()].frames.push_back(std::move(pending));
   ++queued_;
+  ++queued_by_tenant_[raw->request.tenant];
   ++unfinished_;
   observer_->OnQueueDepth(queued_);
   observer_->OnFramesInFlight(unfinished_);
@@ -219,6 +229,8 @@ Batcher::Batch Batcher::NextBatch() {
     q.frames.pop_front();
     q.running = true;
     --queued_;
+    auto tenant = queued_by_tenant_.find(frame->request.tenant);
+    if (--tenant->second == 0) queued_by_tenant_.erase(tenant);
   }
   observer_->OnQueueDepth(queued_);
   return batch;

@@ -11,7 +11,8 @@
 //       INVALID_ARGUMENT a field (FrameValidator), FAILED_PRECONDITION unknown session without
 //       start_of_scene, OUT_OF_RANGE timestamp not after the session's previous frame (see
 //       session_store.h), RESOURCE_EXHAUSTED (retryable) a full queue (max_queued_frames over all
-//       sessions, max_queued_frames_per_session) or no room for a new session, UNAVAILABLE while
+//       sessions, the tenant's quota of queued frames (tenant_quota.h, from the session store's
+//       options), max_queued_frames_per_session) or no room for a new session, UNAVAILABLE while
 //       draining, after Drain(), or once the worker has failed.
 // Submit(frame, done, decoded): `decoded`, when set, is called once after an OK Submit, on a
 // preprocessing thread, when the frame's images have been decoded or refused (or skipped as
@@ -161,6 +162,7 @@ class Batcher {
   std::map<uint64_t, PendingFrame*> ready_ ABSL_GUARDED_BY(mu_);  // by admission sequence
   uint64_t next_sequence_ ABSL_GUARDED_BY(mu_) = 0;
   int queued_ ABSL_GUARDED_BY(mu_) = 0;      // admitted, not yet in a batch
+  std::map<std::string, int> queued_by_tenant_ ABSL_GUARDED_BY(mu_);  // of queued_; absent: 0
   int unfinished_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, callback not yet returned
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool cancel_queued_ ABSL_GUARDED_BY(mu_) = false;  // Drain's deadline passed

@@ -127,11 +127,13 @@ FrameRequest UndecodableFrame(const std::string& session, int64_t timestamp_us) 
 
 class BatcherTest : public ::testing::Test {
  protected:
-  void Make(const BatcherOptions& options, int fail_on_step = 0, int fail_steps = 1) {
+  void Make(const BatcherOptions& options, int fail_on_step = 0, int fail_steps = 1,
+            const TenantQuotas& quotas = {}) {
     SessionStoreOptions so;
     so.bev_elements = 4 * 2;
     so.reap_interval_us = 0;
     so.max_sessions = 64;
+    so.quotas = quotas;
     store_ = SessionStore::Create(so).value();
     auto model = std::make_unique<FakeModel>(FakeModelOptions{4, 2, fail_on_step, fail_steps});
     model_ = model.get();
@@ -263,6 +265,40 @@ TEST_F(BatcherTest, QueueBoundsRefuseWithResourceExhaustedAndLoseNoAcceptedFrame
   ASSERT_EQ(entries.size(), 4u);
   for (const auto& e : entries) EXPECT_TRUE(e.result.ok()) << e.session << ": " << e.result.status();
   EXPECT_EQ(store_->Describe("", "a")->frames_processed, 2);
+}
+
+TEST_F(BatcherTest, ATenantAtItsQueueQuotaIsRefusedWhileAnotherTenantsFramesAreAdmitted) {
+  TenantQuotas quotas;
+  quotas.defaults.max_queued_frames = 4;
+  quotas.overrides["noisy"].max_queued_frames = 2;
+  Make(Options(1, 0, /*max_queued=*/8), 0, 1, quotas);
+  auto frame = [](const std::string& tenant, const std::string& session, int64_t t, bool start) {
+    FrameRequest f = TestFrame(session, t, start);
+    f.tenant = tenant;
+    return f;
+  };
+  model_->Block();
+  ASSERT_TRUE(Submit(frame("noisy", "n0", 1, true)).ok());
+  model_->WaitForCalls(1);  // n0 runs: it no longer counts as queued
+  ASSERT_TRUE(Submit(frame("noisy", "n1", 1, true)).ok());
+  ASSERT_TRUE(Submit(frame("noisy", "n2", 1, true)).ok());
+  const absl::Status refused = Submit(frame("noisy", "n3", 1, true));
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(refused.message(),
+            "tenant \"noisy\" has 2 frames queued (its max_queued_frames quota); retry shortly");
+  EXPECT_EQ(store_->Describe("noisy", "n3").status().code(), absl::StatusCode::kNotFound);
+  for (int i = 0; i < 4; ++i) {
+    ASSERT_TRUE(Submit(frame("quiet", "q" + std::to_string(i), 1, true)).ok()) << i;
+  }
+  EXPECT_EQ(Submit(frame("quiet", "q4", 1, true)).code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(observer_.rejected(), (std::vector<RejectReason>{RejectReason::kTenantQueueFull,
+                                                             RejectReason::kTenantQueueFull}));
+  model_->Unblock();
+  log_.WaitFor(7);
+  for (const auto& e : log_.entries()) EXPECT_TRUE(e.result.ok()) << e.session << ": " << e.result.status();
+  // Once its frames ran, the tenant's quota is free again.
+  ASSERT_TRUE(Submit(frame("noisy", "n3", 1, true)).ok());
+  log_.WaitFor(8);
 }
 
 TEST_F(BatcherTest, RefusedFramesTakeNothingAndNameTheirCause) {

@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 
 #include "scene/scene_io.h"
+#include "tools/eval/detection_eval.h"
 
 namespace mambabev {
 namespace {
@@ -30,9 +32,12 @@ class DetectionScorerTest : public ::testing::Test {
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
 
-  // The ground truth that the evaluation keeps (boxes with points), as detections of score 1,
-  // moved `dx` metres along the ego x axis.
-  static Detections GroundTruthAsDetections(double dx) {
+  // The ground truth that the evaluation keeps (boxes with points, within their class's range),
+  // as detections of score 1, each moved `towards_ego` metres along the line from its centre
+  // to the ego (past the ego if the centre is nearer than that). A box moved towards the ego
+  // stays within its range, so every detection keeps its ground-truth box.
+  static Detections GroundTruthAsDetections(double towards_ego) {
+    const DetectionConfig ranges;
     Detections out;
     for (const char* dir : {"s0", "s1"}) {
       absl::StatusOr<Scene> scene = ReadScene((root_ / dir).string(), {/*check_images=*/false});
@@ -42,9 +47,13 @@ class DetectionScorerTest : public ::testing::Test {
         out.back().emplace_back();
         for (const GroundTruthBox& b : f.ground_truth->boxes) {
           if (b.num_lidar_pts + b.num_radar_pts == 0) continue;
+          const double distance = std::hypot(b.center_ego[0], b.center_ego[1]);
+          EXPECT_GT(distance, 0.0) << "a box centred on the ego";
+          if (distance >= ranges.class_range_m[DetectionClassIndex(b.class_name)]) continue;
+          const double kept = 1.0 - towards_ego / distance;
           EgoDetection d;
           d.class_name = b.class_name;
-          d.center = {b.center_ego[0] + dx, b.center_ego[1], b.center_ego[2]};
+          d.center = {b.center_ego[0] * kept, b.center_ego[1] * kept, b.center_ego[2]};
           d.size_wlh = b.size_wlh;
           d.yaw = b.yaw_ego;
           d.velocity = b.velocity_ego;
@@ -75,9 +84,12 @@ TEST_F(DetectionScorerTest, TheGroundTruthItselfScoresPerfectly) {
   ASSERT_TRUE(score.ok()) << score.status();
   EXPECT_EQ(score->frames, 6);
   EXPECT_GT(score->gt_boxes, 20);
+  // Every box matched exactly at every threshold: AP 1 per class, every TP error 0 (the
+  // synthetic scenes' attributes follow the default rule from the same velocity).
   EXPECT_NEAR(score->mean_ap, 1.0, 1e-9);
-  for (int m = 0; m < 4; ++m) EXPECT_NEAR(score->tp_errors[m], 0.0, 1e-6) << m;
-  EXPECT_NEAR(score->nd_score, 1.0 - score->tp_errors[4] / 10.0, 1e-6);
+  for (int m = 0; m < 5; ++m) EXPECT_NEAR(score->tp_errors[m], 0.0, 1e-9) << m;
+  // NDS = (5 mAP + sum of (1 - min(1, error)) over the five TP errors) / 10 = (5 + 5) / 10.
+  EXPECT_NEAR(score->nd_score, 1.0, 1e-9);
 }
 
 TEST_F(DetectionScorerTest, ShiftedBoxesMatchOnlyAtTheWideThresholds) {
@@ -85,12 +97,14 @@ TEST_F(DetectionScorerTest, ShiftedBoxesMatchOnlyAtTheWideThresholds) {
   ASSERT_NE(scorer, nullptr);
   absl::StatusOr<DetectionScore> score = scorer->Score(GroundTruthAsDetections(1.5));
   ASSERT_TRUE(score.ok()) << score.status();
-  // Every box 1.5 m off: no match at 0.5 and 1 m, all at 2 and 4 m -> AP (0 + 0 + 1 + 1) / 4,
-  // less a little for the boxes that the shift moves across a class's range limit.
-  EXPECT_LE(score->mean_ap, 0.5);
-  EXPECT_GT(score->mean_ap, 0.45);
-  EXPECT_NEAR(score->tp_errors[0], 1.5, 1e-6);
-  EXPECT_NEAR(score->tp_errors[1], 0.0, 1e-6);
+  // Every box 1.5 m off: no match at 0.5 and 1 m, all at 2 and 4 m -> AP (0 + 0 + 1 + 1) / 4
+  // for every class. The 2 m matches give the TP errors: translation 1.5 m, the rest 0 (same
+  // size, yaw and velocity, hence the same attribute).
+  EXPECT_NEAR(score->mean_ap, 0.5, 1e-9);
+  EXPECT_NEAR(score->tp_errors[0], 1.5, 1e-9);
+  for (int m = 1; m < 5; ++m) EXPECT_NEAR(score->tp_errors[m], 0.0, 1e-9) << m;
+  // NDS = (5 * 0.5 + (1 - min(1, 1.5)) + 4 * (1 - 0)) / 10 = 6.5 / 10.
+  EXPECT_NEAR(score->nd_score, 0.65, 1e-9);
 }
 
 TEST_F(DetectionScorerTest, NoDetectionsScoreZero) {
@@ -98,9 +112,10 @@ TEST_F(DetectionScorerTest, NoDetectionsScoreZero) {
   ASSERT_NE(scorer, nullptr);
   absl::StatusOr<DetectionScore> score = scorer->Score(Detections{{{}, {}, {}}, {{}, {}, {}}});
   ASSERT_TRUE(score.ok()) << score.status();
+  // AP 0 and every TP error 1 (no class has a match): NDS = (5 * 0 + 5 * (1 - 1)) / 10.
   EXPECT_EQ(score->mean_ap, 0.0);
+  for (int m = 0; m < 5; ++m) EXPECT_EQ(score->tp_errors[m], 1.0) << m;
   EXPECT_EQ(score->nd_score, 0.0);
-  EXPECT_EQ(score->tp_errors[0], 1.0);
 }
 
 TEST_F(DetectionScorerTest, RejectsAWrongShapeOrClass) {

@@ -66,9 +66,10 @@ RUN tools/setup.sh
 
 # ---------------------------------------------------------------------------------------------
 # Runtime libraries. gRPC, protobuf, abseil, libjpeg-turbo, OpenCV (core, imgproc, imgcodecs),
-# prometheus-cpp (core), libmicrohttpd (the /metrics endpoint) and OpenSSL's libcrypto (SHA-256 of
-# the weights and of bearer tokens, base/sha256.h; libgrpc29 pulls libssl3 in too, named here so
-# that the server's own need does not rest on that) come from Debian in both variants.
+# prometheus-cpp (core), libmicrohttpd (the /metrics endpoint), spdlog and its fmt (the server's
+# log, server/core/log.h) and OpenSSL's libcrypto (SHA-256 of the weights and of bearer tokens,
+# base/sha256.h; libgrpc29 pulls libssl3 in too, named here so that the server's own need does not
+# rest on that) come from Debian in both variants.
 # nlohmann-json is header-only: nothing at run time.
 
 FROM debian:bookworm-slim AS runtime-base
@@ -82,6 +83,7 @@ RUN apt-get update -q \
       libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 \
       libprometheus-cpp-core1.0 \
       libmicrohttpd12 \
+      libspdlog1.10 libfmt9 \
       libssl3 \
       libgomp1 \
  && rm -rf /var/lib/apt/lists/*

@@ -13,7 +13,7 @@ PACKAGES=(
   libabsl-dev
   prometheus-cpp-dev libmicrohttpd-dev
   libgtest-dev libgmock-dev
-  nlohmann-json3-dev libssl-dev
+  nlohmann-json3-dev libssl-dev libspdlog-dev
   prometheus openssl curl yamllint
   clang libclang-rt-14-dev
   python3-torch python3-torchvision python3-numpy python3-grpcio python3-grpc-tools python3-protobuf python3-pil

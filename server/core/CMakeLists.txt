@@ -1,7 +1,9 @@
 # server/core: the server's core without gRPC/protobuf: frame validation, image preprocessing,
-# session state, the batcher and inference worker, model loading. Depends on mambabev_model
-# (LibTorch), Abseil, libjpeg (JPEG decoding) and OpenCV (PNG decoding, resizing).
+# session state, the batcher and inference worker, model loading, the server's log. Depends on
+# mambabev_model (LibTorch, nlohmann-json), Abseil, libjpeg (JPEG decoding), OpenCV (PNG decoding,
+# resizing) and spdlog (the log's thread-safe stderr sink and time stamps; log.h).
 find_package(absl REQUIRED)
+find_package(spdlog REQUIRED)
 find_package(JPEG REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
@@ -12,7 +14,7 @@ add_library(mambabev_server_core STATIC ${server_core_sources})
 target_include_directories(mambabev_server_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_server_core
   PUBLIC mambabev_model absl::status absl::statusor absl::strings absl::synchronization absl::time
-  PRIVATE mambabev_base JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE mambabev_base JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs spdlog::spdlog)
 target_include_directories(mambabev_server_core PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_server_core PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev_server_core PRIVATE <torch/torch.h>)

@@ -29,6 +29,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(GTest REQUIRED)
+find_package(spdlog REQUIRED)
 
 if(MAMBABEV_SANITIZER STREQUAL "address")
   set(sanitize -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
@@ -71,7 +72,7 @@ target_precompile_headers(core_sanitized PRIVATE <torch/torch.h>)
 target_link_options(core_sanitized PUBLIC ${sanitize})
 target_link_libraries(core_sanitized PUBLIC model_prebuilt absl::status absl::statusor
                       absl::strings absl::synchronization absl::time JPEG::JPEG opencv_core
-                      opencv_imgproc opencv_imgcodecs)
+                      opencv_imgproc opencv_imgcodecs spdlog::spdlog)
 # Objects every test executable links whole: under TSan, the absl::Mutex definitions that
 # interpose Debian's (exported from the executable, so libgrpc's mutexes use them too).
 set(test_objects)

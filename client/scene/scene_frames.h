@@ -3,8 +3,9 @@
 // Field mapping: timestamp_us, ego_pose (ego -> global), per camera name / width / height /
 // intrinsics (row-major K) / cam_to_ego and the image file's bytes as they are on disk (encoding
 // from the file's signature: JPEG or PNG), CAN velocity / acceleration / yaw rate (as
-// rotation_rate.z), and the driving command (scene 0 right, 1 left, 2 straight -> the wire enum,
-// which starts at 1 after UNSPECIFIED). session_id, start_of_scene and options are the caller's.
+// rotation_rate.z), and the driving command: the scene's number + 1 (0 turn right ->
+// DRIVING_COMMAND_TURN_RIGHT = 1, 1 turn left -> TURN_LEFT = 2, 2 go straight -> GO_STRAIGHT = 3;
+// the wire enum's 0 is UNSPECIFIED). session_id, start_of_scene and options are the caller's.
 //
 // Threading: pure functions (they read files).
 #pragma once

@@ -96,15 +96,25 @@ TEST_F(SceneFramesTest, EveryFieldComesFromTheScene) {
   EXPECT_EQ(wire->cameras(1).data(), kPng);
 }
 
+// The mapping stated in docs/scene_format.md and the proto: the scene file's number + 1.
 TEST_F(SceneFramesTest, CommandsMapOntoTheWireEnum) {
-  const std::pair<DrivingCommand, v1::DrivingCommand> cases[] = {
-      {DrivingCommand::kTurnRight, v1::DRIVING_COMMAND_TURN_RIGHT},
-      {DrivingCommand::kTurnLeft, v1::DRIVING_COMMAND_TURN_LEFT},
-      {DrivingCommand::kGoStraight, v1::DRIVING_COMMAND_GO_STRAIGHT}};
-  for (const auto& [scene, wire] : cases) {
-    frame_.command = scene;
-    EXPECT_EQ(SceneFrameToWire(frame_, dir_.string())->command(), wire);
+  struct Case {
+    int scene_value;
+    v1::DrivingCommand wire;
+    int wire_value;
+  };
+  const Case cases[] = {{0, v1::DRIVING_COMMAND_TURN_RIGHT, 1},
+                        {1, v1::DRIVING_COMMAND_TURN_LEFT, 2},
+                        {2, v1::DRIVING_COMMAND_GO_STRAIGHT, 3}};
+  for (const Case& c : cases) {
+    frame_.command = static_cast<DrivingCommand>(c.scene_value);
+    const v1::DrivingCommand sent = SceneFrameToWire(frame_, dir_.string())->command();
+    EXPECT_EQ(sent, c.wire) << "scene command " << c.scene_value;
+    EXPECT_EQ(static_cast<int>(sent), c.wire_value) << "scene command " << c.scene_value;
   }
+  EXPECT_EQ(static_cast<int>(DrivingCommand::kTurnRight), 0);
+  EXPECT_EQ(static_cast<int>(DrivingCommand::kTurnLeft), 1);
+  EXPECT_EQ(static_cast<int>(DrivingCommand::kGoStraight), 2);
 }
 
 TEST_F(SceneFramesTest, MissingOrUnknownImagesAreErrors) {

@@ -87,6 +87,36 @@ TEST(FrameFromProtoTest, UnspecifiedCommandMeansGoStraight) {
   EXPECT_EQ(request->command, DrivingCommand::kGoStraight);
 }
 
+// The wire enum numbers the commands one above the planning head's trajectory index (the
+// scene format's numbering), its 0 being UNSPECIFIED (planned as GO_STRAIGHT).
+TEST(CommandConversionTest, WireValueIsThePlannerIndexPlusOne) {
+  struct Case {
+    int wire_value;
+    int planner_index;
+  };
+  const Case cases[] = {{0, 2}, {1, 0}, {2, 1}, {3, 2}};
+  for (const Case& c : cases) {
+    v1::Frame frame = MakeFrame();
+    frame.set_command(static_cast<v1::DrivingCommand>(c.wire_value));
+    absl::StatusOr<FrameRequest> request = FrameFromProto(std::move(frame), "", "");
+    ASSERT_TRUE(request.ok()) << request.status();
+    EXPECT_EQ(static_cast<int>(request->command), c.planner_index) << "wire " << c.wire_value;
+  }
+  FrameResult result;
+  for (int index = 0; index < 3; ++index) {
+    result.all_plans.push_back({static_cast<DrivingCommand>(index), {}});
+  }
+  v1::FrameResult out;
+  ResultToProto(result, &out);
+  ASSERT_EQ(out.all_plans_size(), 3);
+  for (int index = 0; index < 3; ++index) {
+    EXPECT_EQ(static_cast<int>(out.all_plans(index).command()), index + 1);
+  }
+  EXPECT_EQ(v1::DRIVING_COMMAND_TURN_RIGHT, 1);
+  EXPECT_EQ(v1::DRIVING_COMMAND_TURN_LEFT, 2);
+  EXPECT_EQ(v1::DRIVING_COMMAND_GO_STRAIGHT, 3);
+}
+
 void ExpectInvalid(v1::Frame frame, const std::string& message) {
   absl::StatusOr<FrameRequest> request = FrameFromProto(std::move(frame), "", "");
   ASSERT_FALSE(request.ok());

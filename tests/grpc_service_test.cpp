@@ -153,6 +153,58 @@ TEST_F(GrpcServiceTest, StreamRefusesAFrameOfAnotherSession) {
   EXPECT_EQ(client_->DescribeSession("second").status().code(), absl::StatusCode::kNotFound);
 }
 
+// x-session-id metadata names the session of a frame or query whose session_id is empty; when
+// both are set and differ, the frame or query is refused INVALID_ARGUMENT, whichever the call.
+TEST_F(GrpcServiceTest, SessionIdOfTheMessageAndTheMetadataMustAgree) {
+  Start();
+  const std::string differs =
+      "session_id: \"other\" differs from x-session-id metadata \"named\"";
+  grpc::ClientContext stream_context;
+  stream_context.AddMetadata(server::kSessionIdMetadataKey, "named");
+  auto stream = client_->stub()->StreamScene(&stream_context);
+  for (const v1::Frame& frame :
+       {Frame("", 0, true), Frame("named", 1), Frame("other", 2), Frame("", 2)}) {
+    ASSERT_TRUE(stream->Write(frame));
+  }
+  stream->WritesDone();
+  std::vector<v1::FrameResult> results;
+  v1::FrameResult r;
+  while (stream->Read(&r)) results.push_back(r);
+  EXPECT_TRUE(stream->Finish().ok());
+  ASSERT_EQ(results.size(), 4u);
+  for (int i : {0, 1, 3}) {
+    EXPECT_EQ(results[i].status().code(), 0) << results[i].status().message();
+    EXPECT_EQ(results[i].session_id(), "named");
+  }
+  EXPECT_EQ(results[3].frame_index(), 2);  // the refused frame changed nothing
+  EXPECT_EQ(results[2].status().code(), kInvalidArgument);
+  EXPECT_EQ(results[2].status().message(), differs);
+
+  grpc::ClientContext detect_context;
+  detect_context.AddMetadata(server::kSessionIdMetadataKey, "named");
+  v1::FrameResult detected;
+  const grpc::Status detect =
+      client_->stub()->Detect(&detect_context, Frame("other", 3), &detected);
+  EXPECT_EQ(detect.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(detect.error_message(), differs);
+
+  auto describe = [this](const std::string& in_request, v1::SessionInfo* info) {
+    grpc::ClientContext context;
+    context.AddMetadata(server::kSessionIdMetadataKey, "named");
+    v1::DescribeSessionRequest request;
+    request.set_session_id(in_request);
+    return client_->stub()->DescribeSession(&context, request, info);
+  };
+  v1::SessionInfo info;
+  const grpc::Status mismatched = describe("other", &info);
+  EXPECT_EQ(mismatched.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(mismatched.error_message(), differs);
+  ASSERT_TRUE(describe("", &info).ok());
+  EXPECT_EQ(info.session_id(), "named");
+  EXPECT_EQ(info.frames_processed(), 3);
+  EXPECT_EQ(client_->DescribeSession("other").status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(GrpcServiceTest, UnknownSessionWithoutStartIsFailedPreconditionNamingTheFix) {
   Start();
   absl::StatusOr<v1::FrameResult> result = client_->Detect(Frame("never-started", 0, false));

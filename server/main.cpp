@@ -49,6 +49,12 @@ ABSL_FLAG(int64_t, max_queue_delay_us, 2000, "wait for a batch to fill after its
 ABSL_FLAG(int, max_queued_frames, 64, "admitted frames not yet in a batch, over all sessions");
 ABSL_FLAG(int, max_queued_frames_per_session, 4, "admitted unfinished frames of one session");
 ABSL_FLAG(int, max_sessions, 64, "most live sessions");
+ABSL_FLAG(int, max_sessions_per_tenant, 0,
+          "most live sessions of one tenant (0: no per-tenant limit); the tokens file may override");
+ABSL_FLAG(int64_t, max_state_bytes_per_tenant, 0,
+          "most BEV state bytes of one tenant's sessions (0: no per-tenant limit)");
+ABSL_FLAG(int, max_queued_frames_per_tenant, 0,
+          "most queued frames of one tenant (0: no per-tenant limit)");
 ABSL_FLAG(int64_t, max_state_bytes, int64_t{1} << 30, "most bytes of BEV state over all sessions");
 ABSL_FLAG(bool, fp16_state, false, "store BEV state as float16");
 ABSL_FLAG(int64_t, session_idle_ttl_s, 60, "sessions idle longer are ended (s)");
@@ -112,6 +118,9 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   o.batcher.preprocess_threads = absl::GetFlag(FLAGS_preprocess_threads);
   o.sessions.max_sessions = absl::GetFlag(FLAGS_max_sessions);
   o.sessions.max_state_bytes = absl::GetFlag(FLAGS_max_state_bytes);
+  o.sessions.quotas.defaults.max_sessions = absl::GetFlag(FLAGS_max_sessions_per_tenant);
+  o.sessions.quotas.defaults.max_state_bytes = absl::GetFlag(FLAGS_max_state_bytes_per_tenant);
+  o.sessions.quotas.defaults.max_queued_frames = absl::GetFlag(FLAGS_max_queued_frames_per_tenant);
   o.sessions.fp16_state = absl::GetFlag(FLAGS_fp16_state);
   o.sessions.idle_ttl_us = absl::GetFlag(FLAGS_session_idle_ttl_s) * 1'000'000;
   o.sessions.max_history_gap_us = absl::GetFlag(FLAGS_max_history_gap_us);

@@ -261,6 +261,51 @@ TEST_F(SecurityTest, AnOpenServerRefusesATenantHeaderOutsideTheTenantRule) {
   EXPECT_EQ(server_->sessions()->List(std::string(64, 'x')).size(), 1u);
 }
 
+// Session ids of `client`'s tenant, in order.
+std::vector<std::string> SessionIds(client::MambaBevClient& client) {
+  const v1::ListSessionsResponse listed = client.ListSessions().value();
+  std::vector<std::string> ids;
+  for (const auto& s : listed.sessions()) ids.push_back(s.session_id());
+  return ids;
+}
+
+TEST_F(SecurityTest, ATokensFileQuotaBindsItsTenantOnly) {
+  const std::string path = dir_ + "/tokens";
+  std::ofstream(path) << "alpha-secret-token alpha max_sessions=1\n"
+                         "beta-secret-token beta\n";
+  server::ServerOptions o = testing::LoopbackOptions(kCameras);
+  o.auth_tokens_file = path;
+  o.sessions.max_sessions = 3;
+  o.sessions.when_full = server::SessionsFullPolicy::kRefuseNew;
+  ASSERT_TRUE(Start(o).ok());
+  auto alpha = ClientWithToken("alpha-secret-token");
+  auto beta = ClientWithToken("beta-secret-token");
+  ASSERT_TRUE(alpha->Detect(Frame("a0", 0, true)).ok());
+  const absl::Status refused = alpha->Detect(Frame("a1", 0, true)).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(refused.message().find("tenant \"alpha\" holds its limit of 1 sessions"),
+            std::string::npos)
+      << refused;
+  ASSERT_TRUE(beta->Detect(Frame("b0", 0, true)).ok());
+  ASSERT_TRUE(beta->Detect(Frame("b1", 0, true)).ok());
+  EXPECT_EQ(SessionIds(*alpha), (std::vector<std::string>{"a0"}));
+  EXPECT_EQ(SessionIds(*beta), (std::vector<std::string>{"b0", "b1"}));
+}
+
+TEST_F(SecurityTest, ANoisyTenantOnAFullServerEvictsItsOwnSessionsNotAnothersIdleOne) {
+  server::ServerOptions o = WithTokens();
+  o.sessions.max_sessions = 2;
+  ASSERT_TRUE(Start(o).ok());
+  auto alpha = ClientWithToken("alpha-secret-token");
+  auto beta = ClientWithToken("beta-secret-token");
+  ASSERT_TRUE(beta->Detect(Frame("quiet", 0, true)).ok());  // the least recently active session
+  for (int i = 0; i < 4; ++i) {
+    ASSERT_TRUE(alpha->Detect(Frame(absl::StrCat("noisy", i), 0, true)).ok()) << i;
+  }
+  EXPECT_EQ(SessionIds(*beta), (std::vector<std::string>{"quiet"}));
+  EXPECT_EQ(SessionIds(*alpha), (std::vector<std::string>{"noisy3"}));
+}
+
 TEST_F(SecurityTest, StreamsBeyondTheLimitAreResourceExhaustedAndTheSlotFreesWhenOneEnds) {
   server::ServerOptions o = testing::LoopbackOptions(kCameras);
   o.service.max_concurrent_streams = 1;

@@ -48,6 +48,8 @@ absl::Status ValidateServerOptions(const ServerOptions& o) {
     return absl::InvalidArgumentError(absl::StrCat(
         "housekeeping_interval_ms must be positive; was ", o.housekeeping_interval_ms));
   }
+  absl::Status quotas = o.sessions.quotas.Validate();
+  if (!quotas.ok()) return quotas;
   return ValidateServiceOptions(o.service);
 }
 
@@ -107,8 +109,6 @@ int64_t ResidentBytes() {
 
 absl::StatusOr<std::unique_ptr<MambaBevServer>> MambaBevServer::Start(
     const ServerOptions& options, ServerObserver* observer, Clock* clock) {
-  absl::Status valid = ValidateServerOptions(options);
-  if (!valid.ok()) return valid;
   absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
       ServerCredentialsFor(options.tls);
   if (!credentials.ok()) return credentials.status();
@@ -117,8 +117,15 @@ absl::StatusOr<std::unique_ptr<MambaBevServer>> MambaBevServer::Start(
     auth = TenantAuthenticator::FromTokensFile(options.auth_tokens_file);
     if (!auth.ok()) return auth.status();
   }
+  // The tokens file's quotas override the ones given in the options, tenant by tenant.
+  ServerOptions with_quotas = options;
+  for (const auto& [tenant, quota] : auth->quota_overrides()) {
+    with_quotas.sessions.quotas.overrides[tenant] = quota;
+  }
+  absl::Status valid = ValidateServerOptions(with_quotas);
+  if (!valid.ok()) return valid;
   std::unique_ptr<MambaBevServer> server(
-      new MambaBevServer(options, observer, clock, *std::move(auth)));
+      new MambaBevServer(with_quotas, observer, clock, *std::move(auth)));
   grpc::EnableDefaultHealthCheckService(true);
   if (options.reflection) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;

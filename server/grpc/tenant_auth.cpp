@@ -1,11 +1,13 @@
 #include "server/grpc/tenant_auth.h"
 
+#include <limits>
 #include <optional>
 #include <string_view>
 #include <utility>
 #include <vector>
 
 #include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
@@ -24,6 +26,29 @@ bool ValidTenant(absl::string_view tenant) {
     if (!ok) return false;
   }
   return true;
+}
+
+// One "<quota>=<n>" field of a tokens-file line into `out`.
+absl::Status ParseQuotaField(absl::string_view field, TenantQuotaOverride& out) {
+  std::pair<absl::string_view, absl::string_view> kv = absl::StrSplit(field, absl::MaxSplits('=', 1));
+  int64_t value = 0;
+  if (!absl::SimpleAtoi(kv.second, &value) || value < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("quota \"", kv.first, "\" must be a non-negative integer"));
+  }
+  const bool fits_int = value <= std::numeric_limits<int>::max();
+  if (kv.first == "max_sessions" && fits_int && !out.max_sessions.has_value()) {
+    out.max_sessions = static_cast<int>(value);
+  } else if (kv.first == "max_queued_frames" && fits_int && !out.max_queued_frames.has_value()) {
+    out.max_queued_frames = static_cast<int>(value);
+  } else if (kv.first == "max_state_bytes" && !out.max_state_bytes.has_value()) {
+    out.max_state_bytes = value;
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "\"", kv.first, "\" is repeated, too large or not a quota (max_sessions, "
+        "max_state_bytes, max_queued_frames)"));
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace
@@ -47,10 +72,25 @@ absl::StatusOr<TenantAuthenticator> TenantAuthenticator::FromTokensText(absl::st
     if (line.empty() || absl::StartsWith(line, "#")) continue;
     std::vector<absl::string_view> fields =
         absl::StrSplit(line, absl::ByAnyChar(" \t"), absl::SkipEmpty());
-    if (fields.size() != 2 || !ValidTenant(fields[1])) {
+    if (fields.size() < 2 || !ValidTenant(fields[1])) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "line ", line_number, ": expected \"<token> <tenant>\" with a tenant of 1-64 "
-          "characters [A-Za-z0-9._-]"));
+          "line ", line_number, ": expected \"<token> <tenant> [<quota>=<n> ...]\" with a tenant "
+          "of 1-64 characters [A-Za-z0-9._-]"));
+    }
+    if (fields.size() > 2) {
+      const std::string tenant(fields[1]);
+      if (auth.quota_overrides_.count(tenant) != 0) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "line ", line_number, ": tenant \"", tenant, "\" has quotas on an earlier line"));
+      }
+      TenantQuotaOverride quotas;
+      for (size_t i = 2; i < fields.size(); ++i) {
+        absl::Status field = ParseQuotaField(fields[i], quotas);
+        if (!field.ok()) {
+          return absl::InvalidArgumentError(absl::StrCat("line ", line_number, ": ", field.message()));
+        }
+      }
+      auth.quota_overrides_.emplace(tenant, quotas);
     }
     const std::string digest = Sha256Hex(std::string_view(fields[0].data(), fields[0].size()));
     if (!auth.tenants_.emplace(digest, std::string(fields[1])).second) {

@@ -9,8 +9,11 @@
 // (base/sha256.h) and looked up by digest, so the lookup's timing does not depend on how much of
 // a guess matches.
 //
-// Tokens file: one "<token> <tenant>" per line; blank lines and lines starting with '#' are
-// skipped. A token has no whitespace; a tenant is [A-Za-z0-9._-]{1,64}.
+// Tokens file: one "<token> <tenant> [<quota>=<n> ...]" per line; blank lines and lines starting
+// with '#' are skipped. A token has no whitespace; a tenant is [A-Za-z0-9._-]{1,64}. The optional
+// quotas (max_sessions, max_state_bytes, max_queued_frames: non-negative integers, 0 for no
+// per-tenant limit) override the server's per-tenant defaults for that tenant (tenant_quota.h);
+// a tenant with several tokens gives its quotas on one of its lines only.
 //
 // Threading: immutable after construction; Authenticate may be called from any thread.
 #pragma once
@@ -22,6 +25,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "server/core/tenant_quota.h"
 
 namespace mambabev::server {
 
@@ -43,9 +47,14 @@ class TenantAuthenticator {
   // The same on the raw metadata values (an absent header is nullptr).
   absl::StatusOr<std::string> Authenticate(const std::string* authorization,
                                            const std::string& tenant_metadata) const;
+  // The tokens file's quota overrides, by tenant.
+  const std::map<std::string, TenantQuotaOverride>& quota_overrides() const {
+    return quota_overrides_;
+  }
 
  private:
   std::map<std::string, std::string> tenants_;  // SHA-256 hex of the token -> tenant
+  std::map<std::string, TenantQuotaOverride> quota_overrides_;
 };
 
 }  // namespace mambabev::server

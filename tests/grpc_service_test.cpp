@@ -496,10 +496,19 @@ TEST_F(GrpcServiceTest, CancelDropsTheFramesNotYetRunAndANewStreamSendsThemAgain
   }
   const v1::SessionInfo info = client_->DescribeSession("dropped").value();
   EXPECT_EQ(info.frames_processed(), 1);
+  EXPECT_EQ(info.frame_index(), 0);
+  EXPECT_EQ(info.last_timestamp_us(), Frame("", 0).timestamp_us());
+  EXPECT_EQ(info.scene_start_timestamp_us(), Frame("", 0).timestamp_us());
+  EXPECT_EQ(client_->GetLatest("dropped")->frame_index(), 0);  // the running frame's result
   EXPECT_EQ(model_->batches().size(), 1u);
+  // The resume rule of the proto: resend every frame after last_timestamp_us, without a restart.
+  std::vector<v1::Frame> resent;
+  for (int i = 0; i < 3; ++i) {
+    if (Frame("", i).timestamp_us() > info.last_timestamp_us()) resent.push_back(Frame("", i));
+  }
+  ASSERT_EQ(resent.size(), 2u);
   absl::Status finish;
-  std::vector<v1::FrameResult> results =
-      StreamAll("dropped", {Frame("", 1), Frame("", 2)}, &finish);
+  std::vector<v1::FrameResult> results = StreamAll("dropped", std::move(resent), &finish);
   EXPECT_TRUE(finish.ok()) << finish;
   ASSERT_EQ(results.size(), 2u);
   for (int i = 0; i < 2; ++i) {

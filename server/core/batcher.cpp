@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "server/core/detection_postprocess.h"
 #include "server/core/inference_model.h"
+#include "server/core/log.h"
 #include "server/core/thread_pool.h"
 
 namespace mambabev::server {
@@ -34,6 +35,17 @@ absl::Status CancelledBeforeRunning() {
 namespace {
 
 int64_t Micros(absl::Duration d) { return std::max<int64_t>(0, absl::ToInt64Microseconds(d)); }
+
+// A failed model call, and the worker's break when it was the last one in a row allowed.
+void LogModelFailure(const absl::Status& failure, size_t batch_size, int in_a_row, bool breaks) {
+  Log(LogLevel::kError, "model_failure",
+      {{"batch_size", batch_size}, {"consecutive_failures", in_a_row},
+       {"code", absl::StatusCodeToString(failure.code())}, {"error", std::string(failure.message())}});
+  if (breaks) {
+    Log(LogLevel::kError, "worker_broken",
+        {{"consecutive_failures", in_a_row}, {"reason", std::string(failure.message())}});
+  }
+}
 
 absl::Status CheckOptions(const BatcherOptions& o) {
   auto invalid = [](const std::string& m) { return absl::InvalidArgumentError(m); };
@@ -246,6 +258,8 @@ void Batcher::RunBatch(Batch batch) {
                                                    "ran: ", status_.message()));
     } else if (cancel_queued_) {
       refuse = absl::UnavailableError("the server shut down before this frame ran");
+      // The frames `refuse` answers below: those whose images were decoded.
+      for (const auto& f : batch) unstarted_ += f->preprocess_status.ok() ? 1 : 0;
     }
   }
   std::vector<absl::StatusOr<FrameResult>> outcomes(batch.size(), absl::UnknownError("not run"));
@@ -309,11 +323,16 @@ void Batcher::RunBatch(Batch batch) {
       }
     }
     if (!failure.ok()) {
-      absl::MutexLock lock(&mu_);
-      ++consecutive_failures_;
-      const bool breaks = status_.ok() && consecutive_failures_ >= options_.max_consecutive_failures;
-      if (breaks) status_ = failure;
-      observer_->OnModelFailure(failure, breaks);
+      int in_a_row = 0;
+      bool breaks = false;
+      {
+        absl::MutexLock lock(&mu_);
+        in_a_row = ++consecutive_failures_;
+        breaks = status_.ok() && consecutive_failures_ >= options_.max_consecutive_failures;
+        if (breaks) status_ = failure;
+        observer_->OnModelFailure(failure, breaks);
+      }
+      LogModelFailure(failure, samples.size(), in_a_row, breaks);
       for (size_t i : runnable) {
         outcomes[i] = absl::InternalError(absl::StrCat("inference failed for this frame's batch of ",
                                                        samples.size(), ": ", failure.message()));
@@ -372,10 +391,12 @@ void Batcher::FinishBatch(const Batch& batch) {
   observer_->OnFramesInFlight(unfinished_);
 }
 
-bool Batcher::Drain(absl::Time deadline) {
+bool Batcher::Drain(absl::Time deadline, DrainReport* report) {
   bool in_time = false;
+  DrainReport counts;
   {
     absl::MutexLock lock(&mu_);
+    counts.frames_pending = unfinished_;
     draining_ = true;
     // A deadline already past cancels in the same critical section, before the worker can
     // take another frame.
@@ -384,10 +405,16 @@ bool Batcher::Drain(absl::Time deadline) {
                   : mu_.AwaitWithDeadline(absl::Condition(this, &Batcher::AllFinished), deadline);
     if (!in_time) cancel_queued_ = true;
     mu_.Await(absl::Condition(this, &Batcher::AllFinished));
+    counts.frames_unstarted = std::exchange(unstarted_, 0);
     stop_ = true;
   }
   absl::MutexLock join(&join_mu_);
   if (worker_.joinable()) worker_.join();
+  if (report != nullptr) {
+    counts.in_time = in_time;
+    counts.frames_finished = counts.frames_pending - counts.frames_unstarted;
+    *report = counts;
+  }
   return in_time;
 }
 

@@ -96,6 +96,14 @@ struct BatcherOptions {
 // The answer to a frame whose call was cancelled before the frame ran (CANCELLED).
 absl::Status CancelledBeforeRunning();
 
+// What one Drain did, for the shutdown log.
+struct DrainReport {
+  bool in_time = false;      // Drain's result
+  int frames_pending = 0;    // admitted and unfinished when the drain began
+  int frames_finished = 0;   // of those, answered by running (a result, or the frame's own error)
+  int frames_unstarted = 0;  // of those, answered UNAVAILABLE: not started by the deadline
+};
+
 class Batcher {
  public:
   using Callback = std::function<void(absl::StatusOr<FrameResult>)>;
@@ -119,7 +127,8 @@ class Batcher {
   // result, then stops the worker. Frames that have not started by `deadline` (real time) get
   // UNAVAILABLE instead; a batch already running is always finished. Returns whether everything
   // admitted finished normally by the deadline. Returns after every callback has returned.
-  bool Drain(absl::Time deadline);
+  // `report`, when non-null, receives what the drain did (zeros from a second Drain).
+  bool Drain(absl::Time deadline, DrainReport* report = nullptr);
 
   // OK, or the worker's first failure (INTERNAL).
   absl::Status status() const;
@@ -166,6 +175,7 @@ class Batcher {
   int unfinished_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, callback not yet returned
   bool draining_ ABSL_GUARDED_BY(mu_) = false;
   bool cancel_queued_ ABSL_GUARDED_BY(mu_) = false;  // Drain's deadline passed
+  int unstarted_ ABSL_GUARDED_BY(mu_) = 0;  // frames answered UNAVAILABLE for cancel_queued_
   bool stop_ ABSL_GUARDED_BY(mu_) = false;
   absl::Status status_ ABSL_GUARDED_BY(mu_);
   int consecutive_failures_ ABSL_GUARDED_BY(mu_) = 0;

@@ -16,19 +16,19 @@
 
 #include "server/core/log.h"
 
-namespace mambabev::testing {
+namespace mambabev::server::testing {
 
 class LogCapture {
  public:
-  explicit LogCapture(server::LogFormat format = server::LogFormat::kText,
-                      server::LogLevel least_level = server::LogLevel::kDebug)
+  explicit LogCapture(LogFormat format = LogFormat::kText,
+                      LogLevel least_level = LogLevel::kDebug)
       : sink_(std::make_shared<LineSink>()) {
-    server::SetLogSinkForTesting(sink_);
-    server::ConfigureLog(format, least_level);
+    SetLogSinkForTesting(sink_);
+    ConfigureLog(format, least_level);
   }
   ~LogCapture() {
-    server::ConfigureLog(server::LogFormat::kText, server::LogLevel::kInfo);
-    server::SetLogSinkForTesting(nullptr);
+    ConfigureLog(LogFormat::kText, LogLevel::kInfo);
+    SetLogSinkForTesting(nullptr);
   }
   LogCapture(const LogCapture&) = delete;
   LogCapture& operator=(const LogCapture&) = delete;
@@ -61,4 +61,4 @@ class LogCapture {
   std::shared_ptr<LineSink> sink_;
 };
 
-}  // namespace mambabev::testing
+}  // namespace mambabev::server::testing

@@ -154,11 +154,17 @@ double AwaitValue(const PrometheusProcess& prometheus, const std::string& promql
   return value;
 }
 
+// The small preset's BEV map (20 x 20 x 64 float32) and a state budget of four of them, so the
+// session capacity (4) is set by --max_state_bytes, below --max_sessions (64).
+constexpr int64_t kSmallStateBytes = 20 * 20 * 64 * 4;
+constexpr int kSessionCapacity = 4;
+
 // The server (small preset, one thread) with /metrics on a free port, scraped by a real
 // Prometheus; *port is the server's gRPC port. A fatal failure when either does not start.
 void StartScraped(testing::ServerProcess& server, PrometheusProcess& prometheus, int* port) {
   *port = server.Start({"--metrics_listen=127.0.0.1:0", "--preset=small", "--threads=1",
-                        "--preprocess_threads=1"});
+                        "--preprocess_threads=1", "--max_sessions=64",
+                        absl::StrCat("--max_state_bytes=", kSmallStateBytes * kSessionCapacity + 1)});
   ASSERT_GT(*port, 0) << server.log();
   ASSERT_GT(server.metrics_port(), 0) << server.log();
   ASSERT_TRUE(prometheus.Start(server.metrics_port())) << prometheus.log();
@@ -178,6 +184,8 @@ TEST(PrometheusScrapeTest, ARealPrometheusSeesEveryFrameAndTheLatencyHistograms)
     if (!info.ok()) absl::SleepFor(absl::Milliseconds(100));
   } while (!info.ok() && absl::Now() < deadline);
   ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_EQ(info->session_capacity(), kSessionCapacity);
+  EXPECT_EQ(info->state_bytes_per_session(), kSmallStateBytes);
 
   client::SceneStream stream(client.get(), "scraped");
   for (int i = 0; i < kFrames; ++i) {
@@ -207,6 +215,7 @@ TEST(PrometheusScrapeTest, ARealPrometheusSeesEveryFrameAndTheLatencyHistograms)
   EXPECT_LT(p50, 60.0);
   EXPECT_EQ(prometheus.Query("mambabev_sessions_started_total"), 1);
   EXPECT_EQ(prometheus.Query("mambabev_sessions_active"), 1);
+  EXPECT_EQ(prometheus.Query("mambabev_session_capacity"), kSessionCapacity);
   EXPECT_EQ(prometheus.Query("mambabev_serving"), 1);
   EXPECT_EQ(prometheus.Query("count(mambabev_model_info{preset=\"small\",device=\"cpu\"})"), 1);
   EXPECT_EQ(prometheus.Query("up{job=\"mambabev\"}"), 1);

@@ -280,6 +280,9 @@ TEST_F(SecurityTest, ATokensFileQuotaBindsItsTenantOnly) {
   ASSERT_TRUE(Start(o).ok());
   auto alpha = ClientWithToken("alpha-secret-token");
   auto beta = ClientWithToken("beta-secret-token");
+  EXPECT_EQ(alpha->GetModelInfo()->session_capacity(), 3);
+  EXPECT_EQ(alpha->GetModelInfo()->tenant_session_capacity(), 1);
+  EXPECT_EQ(beta->GetModelInfo()->tenant_session_capacity(), 3);
   ASSERT_TRUE(alpha->Detect(Frame("a0", 0, true)).ok());
   const absl::Status refused = alpha->Detect(Frame("a1", 0, true)).status();
   EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);

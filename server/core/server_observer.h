@@ -115,6 +115,8 @@ class ServerObserver {
   virtual void OnFrameBytesHeld(int64_t bytes) {}
   // The memory bound, once the model is attached.
   virtual void OnMemoryBound(const MemoryBound& bound) {}
+  // The effective session limit (SessionStore::capacity()), once the model is attached.
+  virtual void OnSessionCapacity(int sessions) {}
 };
 
 // An observer that ignores everything; lives for the whole process.

@@ -200,12 +200,12 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
       MakeModelInfo(config, validator_options.camera_names, weights_identity),
       options_.batcher.max_batch_size);
   core_.model_info.set_state_bytes_per_session(session_options.state_bytes_per_session());
-  const int64_t per_session = session_options.state_bytes_per_session();
+  core_.model_info.set_session_capacity(sessions_->capacity());
   memory_bound_ = ComputeMemoryBound(
       config, image_options,
-      per_session * std::min<int64_t>(session_options.max_sessions,
-                                      session_options.max_state_bytes / per_session));
+      session_options.state_bytes_per_session() * int64_t{sessions_->capacity()});
   hub_.OnMemoryBound(memory_bound_);
+  hub_.OnSessionCapacity(sessions_->capacity());
   service_.Attach(&core_);
   attached_ = true;
   SetServing(true);

@@ -316,6 +316,7 @@ grpc::ServerUnaryReactor* MambaBevService::GetModelInfo(grpc::CallbackServerCont
                                                         v1::ModelInfo* response) {
   return Query(context, nullptr, [response](const Caller& caller) {
     *response = caller.core->model_info;
+    response->set_tenant_session_capacity(caller.core->sessions->TenantCapacity(caller.tenant));
     return absl::OkStatus();
   });
 }

@@ -75,6 +75,7 @@ class WatchHub final : public ServerObserver {
   void OnServing(bool serving) override { next_->OnServing(serving); }
   void OnFrameBytesHeld(int64_t bytes) override { next_->OnFrameBytesHeld(bytes); }
   void OnMemoryBound(const MemoryBound& bound) override { next_->OnMemoryBound(bound); }
+  void OnSessionCapacity(int sessions) override { next_->OnSessionCapacity(sessions); }
 
  private:
   // Pump() then Unpin() each reactor pinned by the caller; called without the hub's lock.

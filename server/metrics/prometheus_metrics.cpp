@@ -114,6 +114,12 @@ PrometheusMetrics::PrometheusMetrics()
                         .Help("Worst-case resident memory as the limits set it, by part "
                               "(docs/operations.md, Memory bound)")
                         .Register(*registry_)),
+      session_capacity_(prometheus::BuildGauge()
+                            .Name("mambabev_session_capacity")
+                            .Help("Most live sessions: min(--max_sessions, --max_state_bytes / "
+                                  "state bytes per session)")
+                            .Register(*registry_)
+                            .Add({})),
       unauthenticated_(prometheus::BuildCounter()
                            .Name("mambabev_unauthenticated_calls_total")
                            .Help("Calls refused for a missing or invalid bearer token")
@@ -222,5 +228,7 @@ void PrometheusMetrics::OnMemoryBound(const MemoryBound& bound) {
     memory_bound_.Add({{"part", part}}).Set(static_cast<double>(bytes));
   }
 }
+
+void PrometheusMetrics::OnSessionCapacity(int sessions) { session_capacity_.Set(sessions); }
 
 }  // namespace mambabev::server

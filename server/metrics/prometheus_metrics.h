@@ -57,6 +57,7 @@ class PrometheusMetrics final : public ServerObserver {
   void OnServing(bool serving) override;
   void OnFrameBytesHeld(int64_t bytes) override;
   void OnMemoryBound(const MemoryBound& bound) override;
+  void OnSessionCapacity(int sessions) override;
 
  private:
   static constexpr int kStatusCodes = 17;  // absl::StatusCode 0..16
@@ -84,6 +85,7 @@ class PrometheusMetrics final : public ServerObserver {
   prometheus::Gauge& streams_active_;
   prometheus::Gauge& frame_bytes_held_;
   prometheus::Family<prometheus::Gauge>& memory_bound_;
+  prometheus::Gauge& session_capacity_;
   prometheus::Counter& unauthenticated_;
   prometheus::Family<prometheus::Gauge>& model_info_;
 };

@@ -73,8 +73,10 @@ TEST(PrometheusMetricsTest, GaugesFollowTheLatestValueAndSessionsByReason) {
   m.OnResultWritten(1500);
   m.OnUnauthenticated();
   m.OnServing(true);
+  m.OnSessionCapacity(26);
   std::string text = Text(m);
   EXPECT_TRUE(HasSample(text, "mambabev_queue_depth", "3")) << text;
+  EXPECT_TRUE(HasSample(text, "mambabev_session_capacity", "26"));
   EXPECT_TRUE(HasSample(text, "mambabev_frames_in_flight", "7"));
   EXPECT_TRUE(HasSample(text, "mambabev_sessions_active", "2"));
   EXPECT_TRUE(HasSample(text, "mambabev_session_state_bytes", "1048576"));

@@ -5,6 +5,7 @@
 
 #include "absl/flags/commandlineflag.h"
 #include "absl/flags/reflection.h"
+#include "absl/strings/cord.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 
@@ -33,16 +34,29 @@ const char* ExpectedValue(const absl::CommandLineFlag& flag) {
   return "a valid value";
 }
 
+// The payload of a usage error that holds the argument it names.
+constexpr char kRefusedArgumentUrl[] = "type.mambabev/command_line.refused_argument";
+
 absl::Status Malformed(absl::string_view arg) {
-  return absl::InvalidArgumentError(absl::StrCat("expected --flag=value, got \"", arg, "\""));
+  return UsageError(arg, absl::StrCat("expected --flag=value, got \"", arg, "\""));
 }
 
 }  // namespace
 
+absl::Status UsageError(absl::string_view argument, absl::string_view message) {
+  absl::Status status = absl::InvalidArgumentError(message);
+  status.SetPayload(kRefusedArgumentUrl, absl::Cord(argument));
+  return status;
+}
+
+std::string RefusedArgument(const absl::Status& status) {
+  const auto argument = status.GetPayload(kRefusedArgumentUrl);  // absl::optional<absl::Cord>
+  return argument.has_value() ? std::string(*argument) : std::string();
+}
+
 absl::Status InvalidFlagValue(absl::string_view flag, absl::string_view expected,
                               absl::string_view text) {
-  return absl::InvalidArgumentError(
-      absl::StrCat("--", flag, ": expected ", expected, ", got \"", text, "\""));
+  return UsageError(flag, absl::StrCat("--", flag, ": expected ", expected, ", got \"", text, "\""));
 }
 
 absl::StatusOr<ParsedCommandLine> ParseCommandLine(const CommandSpec& spec,
@@ -71,17 +85,17 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(const CommandSpec& spec,
     const size_t eq = arg.find('=');
     const std::string name = arg.substr(2, eq == std::string::npos ? std::string::npos : eq - 2);
     if (!Contains(spec.flags, name)) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name));
+      return UsageError(name, absl::StrCat("unknown flag --", name));
     }
     absl::StatusOr<absl::CommandLineFlag*> flag = FindFlag(name);
     if (!flag.ok()) return flag.status();
     if (eq == std::string::npos && !(*flag)->IsOfType<bool>()) return Malformed(arg);
     if (!parsed.given.insert(name).second) {
-      return absl::InvalidArgumentError(absl::StrCat("--", name, " given twice"));
+      return UsageError(name, absl::StrCat("--", name, " given twice"));
     }
     const std::string value = eq == std::string::npos ? "true" : arg.substr(eq + 1);
     if (value.empty() && Contains(spec.required, name)) {
-      return absl::InvalidArgumentError(absl::StrCat("--", name, " is required"));
+      return UsageError(name, absl::StrCat("--", name, " is required"));
     }
     std::string error;
     if (!(*flag)->ParseFrom(value, &error)) {
@@ -92,7 +106,7 @@ absl::StatusOr<ParsedCommandLine> ParseCommandLine(const CommandSpec& spec,
     absl::StatusOr<absl::CommandLineFlag*> flag = FindFlag(name);
     if (!flag.ok()) return flag.status();
     if (!parsed.given.count(name) || (*flag)->CurrentValue().empty()) {
-      return absl::InvalidArgumentError(absl::StrCat("--", name, " is required"));
+      return UsageError(name, absl::StrCat("--", name, " is required"));
     }
   }
   return parsed;

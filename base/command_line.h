@@ -70,9 +70,18 @@ std::optional<int> HandleCommandLine(const CommandSpec& spec, const std::vector<
                                      ParsedCommandLine* parsed);
 
 // The error of a value a flag cannot take: "--<flag>: expected <expected>, got
-// \"<text>\"".
+// \"<text>\"", naming `flag` (RefusedArgument).
 absl::Status InvalidFlagValue(absl::string_view flag, absl::string_view expected,
                               absl::string_view text);
+
+// A usage error (InvalidArgument, `message`) that names `argument`: a flag's name without "--",
+// or an argument that is no flag as given.
+absl::Status UsageError(absl::string_view argument, absl::string_view message);
+
+// The argument a usage error names (ParseCommandLine's, InvalidFlagValue's, UsageError's): "seed"
+// for "--seed given twice", "seed=1" for "expected --flag=value, got \"seed=1\"". Empty for any
+// other status.
+std::string RefusedArgument(const absl::Status& status);
 
 // The names of the Abseil flags defined in source file `file` (pass __FILE__ from the file that
 // defines a binary's flags), sorted: a spec's flag list that cannot drift from the ABSL_FLAGs.

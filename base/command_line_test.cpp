@@ -64,6 +64,22 @@ TEST(CommandLineTest, NamesTheBadArgument) {
             "--video: expected true or false, got \"maybe\"");
 }
 
+TEST(CommandLineTest, AUsageErrorCarriesTheArgumentItNames) {
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--out=x", "seed=1"})), "seed=1");
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--out=x", "--colour=red"})), "colour");
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--out=x", "--out=y", "--seed=1"})), "out");
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--out=x", "--seed="})), "seed");
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--seed=1"})), "out");
+  EXPECT_EQ(RefusedArgument(ParseStatus({"--out=x", "--seed=1", "--hz=fast"})), "hz");
+  EXPECT_EQ(RefusedArgument(InvalidFlagValue("hz", "a rate", "x")), "hz");
+  const absl::Status both = UsageError("out", "--out excludes --video");
+  EXPECT_EQ(both.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(both.message(), "--out excludes --video");
+  EXPECT_EQ(RefusedArgument(both), "out");
+  EXPECT_EQ(RefusedArgument(absl::InvalidArgumentError("--out is bad")), "");
+  EXPECT_EQ(RefusedArgument(absl::OkStatus()), "");
+}
+
 TEST(CommandLineTest, PositionalArgumentsUpToTheCommandsCount) {
   CommandSpec spec = Synth();
   spec.required.clear();

@@ -4,6 +4,7 @@
 
 #include <torch/torch.h>
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -129,6 +130,16 @@ int ReducedDecodeFactor(int source_width, int source_height, int target_width, i
     }
   }
   return 1;
+}
+
+absl::StatusOr<int> SetOpenCvThreads(int threads) {
+  if (threads < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("OpenCV threads must be non-negative; was ", threads));
+  }
+  // OpenCV reads 0 as "run everything sequentially" (as 1 does) and a negative count as its
+  // default.
+  cv::setNumThreads(threads == 0 ? -1 : threads);
+  return cv::getNumThreads();
 }
 
 PreprocessorOptions PreprocessorOptions::FromModelConfig(const ModelConfig& config) {

@@ -74,4 +74,12 @@ class Preprocessor {
 // The decode scale chosen for a W x H JPEG and a w x h target: 8, 4, 2 or 1 (see the file comment).
 int ReducedDecodeFactor(int source_width, int source_height, int target_width, int target_height);
 
+// Bounds OpenCV's own thread pool (TBB in Debian's build), on which cv::resize runs its parallel
+// loops beside the inference worker's OpenMP pool. `threads` 1: every OpenCV call runs on its
+// calling thread (a preprocessing thread), so the pool's threads are the process's only image
+// threads; N > 1: up to N threads per call; 0: OpenCV's default (one per core). Process-wide; call
+// before the first frame. Returns the thread count OpenCV then reports (cv::getNumThreads()).
+// INVALID_ARGUMENT for a negative count.
+absl::StatusOr<int> SetOpenCvThreads(int threads);
+
 }  // namespace mambabev::server

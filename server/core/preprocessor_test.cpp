@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <limits>
 
 #include <torch/torch.h>
@@ -199,6 +200,33 @@ TEST(PreprocessorTest, CreateValidatesOptions) {
   o = Options();
   o.std[1] = 0.0f;
   EXPECT_EQ(Preprocessor::Create(o).status().message(), "std[1] must be positive; was 0");
+}
+
+// Threads of this process now.
+int ProcessThreads() {
+  int threads = 0;
+  for (const auto& entry : std::filesystem::directory_iterator("/proc/self/task")) {
+    (void)entry;
+    ++threads;
+  }
+  return threads;
+}
+
+// OpenCV's pool starts its threads at the first parallel loop, e.g. a resize to a large image:
+// bounded to one thread, the resize runs on the calling thread and starts none.
+TEST(PreprocessorTest, OneOpenCvThreadResizesOnTheCallingThreadAlone) {
+  ASSERT_EQ(SetOpenCvThreads(1).value(), 1);
+  PreprocessorOptions o = Options();
+  o.content_width = o.image_width = 800;
+  o.content_height = o.image_height = 450;
+  const Preprocessor pre = Preprocessor::Create(o).value();
+  const int threads_before = ProcessThreads();
+  ASSERT_TRUE(pre.Run(testing::TestFrame("s", 1, true)).ok());  // 8x4 raw RGB, resized
+  EXPECT_EQ(ProcessThreads(), threads_before);
+  EXPECT_EQ(SetOpenCvThreads(2).value(), 2);
+  EXPECT_GE(SetOpenCvThreads(0).value(), 1);  // OpenCV's default: its count of the cores
+  EXPECT_EQ(SetOpenCvThreads(-1).status().code(), absl::StatusCode::kInvalidArgument);
+  ASSERT_EQ(SetOpenCvThreads(1).value(), 1);
 }
 
 }  // namespace

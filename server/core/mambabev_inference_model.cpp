@@ -52,6 +52,11 @@ absl::StatusOr<torch::ScalarType> ParseDtype(const std::string& name, const torc
 
 }  // namespace
 
+int MambaBevModelOptions::EffectiveIntraOpThreads() const {
+  return intra_op_threads > 0 ? intra_op_threads
+                              : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
 absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::Create(
     LoadedModel model, const MambaBevModelOptions& options) {
   if (options.intra_op_threads < 0) {
@@ -70,10 +75,7 @@ absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::
   }
   const absl::StatusOr<torch::ScalarType> dtype = ParseDtype(options.dtype, *device);
   if (!dtype.ok()) return dtype.status();
-  const int threads = options.intra_op_threads > 0
-                          ? options.intra_op_threads
-                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  at::set_num_threads(threads);
+  at::set_num_threads(options.EffectiveIntraOpThreads());
   model.network->to(*device, *dtype);
   model.network->PrepareForInference();
   return std::unique_ptr<MambaBevInferenceModel>(

@@ -27,6 +27,8 @@ struct MambaBevModelOptions {
   // The network's weights and activations: "float32", "float16" (CUDA only: this CPU LibTorch
   // has no float16 kernels) or "bfloat16". Detections are decoded in float32 whatever it is.
   std::string dtype = "float32";
+  // The intra-op threads Create sets: intra_op_threads, or the hardware's cores for 0.
+  int EffectiveIntraOpThreads() const;
 };
 
 class MambaBevInferenceModel : public InferenceModel {

@@ -8,14 +8,17 @@
 #   json.tool               grafana/mambabev-dashboard.json
 #   check_manifests.py      the structural properties of the Kubernetes, Envoy, Prometheus and
 #                           adapter configs (probes, drain timing, non-root, GPU request, session
-#                           hashing, autoscaling metric, metric names); then promtool parses the
-#                           dashboard's queries
+#                           hashing, autoscaling metric, metric names, each Deployment's session
+#                           capacity from its own flags); then promtool parses the dashboard's
+#                           queries
+# Usage: check_configs.sh MAMBABEV_SERVER_BINARY (it computes the Deployments' capacities).
 # Tools: promtool (Debian package prometheus), yamllint, /usr/bin/python3 with python3-yaml.
 # CTest runs this script as the test deploy_check_configs.
 set -euo pipefail
 
 here="$(cd "$(dirname "$0")" && pwd)"
 python=/usr/bin/python3
+server="${1:?usage: check_configs.sh MAMBABEV_SERVER_BINARY}"
 
 fail() { echo "check_configs: $*" >&2; exit 1; }
 step() { echo; echo "== $*"; }
@@ -76,7 +79,7 @@ step "JSON: grafana/mambabev-dashboard.json"
 echo "  valid JSON"
 
 step "check_manifests.py"
-"$python" "$here/check_manifests.py" --dashboard-rules "$tmp/dashboard_rules.yml"
+"$python" "$here/check_manifests.py" --server "$server" --dashboard-rules "$tmp/dashboard_rules.yml"
 
 step "promtool check rules: the dashboard's queries"
 promtool check rules "$tmp/dashboard_rules.yml"

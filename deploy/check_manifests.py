@@ -14,6 +14,9 @@ Asserts the properties the replica set depends on, which schema checks cannot se
     headless Service with STRICT_DNS, speaks HTTP/2 upstream and checks gRPC health;
   - every mambabev_* metric named by the alerts, the dashboard, the autoscaler and the adapter is
     one the server exports (server/metrics/*.cpp);
+  - each Deployment's session flags hold what they promise: mambabev-server --print_capacity, run
+    with the Deployment's own args (weights are not read), reports a session capacity equal to
+    --max_sessions, i.e. --max_state_bytes holds --max_sessions of the preset's BEV maps;
   - every dashboard panel has queries. With --dashboard-rules FILE, the dashboard's queries are
     written as a Prometheus rules file so that promtool can parse them.
 
@@ -25,6 +28,7 @@ import glob
 import json
 import os
 import re
+import subprocess
 import sys
 
 import yaml
@@ -84,7 +88,22 @@ def port_of(address, default):
     return int(address.rsplit(":", 1)[1]) if address else default
 
 
-def check_deployment(c, path, dep, gpu):
+def check_capacity(c, name, args, server):
+    """The session capacity the server computes from `args` equals their --max_sessions."""
+    run = subprocess.run([server, *args, "--print_capacity"], capture_output=True, text=True,
+                         timeout=120)
+    refusal = "" if run.returncode == 0 else f": {run.stderr.strip()[-300:]}"
+    if not c.check(run.returncode == 0,
+                   f"{name}: mambabev-server --print_capacity accepts the args{refusal}"):
+        return
+    cap = json.loads(run.stdout)
+    c.check(cap["session_capacity"] == cap["max_sessions"],
+            f"{name}: --max_state_bytes {cap['max_state_bytes']} holds --max_sessions "
+            f"{cap['max_sessions']} sessions of {cap['state_bytes_per_session']} bytes "
+            f"({cap['model']}); capacity {cap['session_capacity']}")
+
+
+def check_deployment(c, path, dep, gpu, server):
     name = f"{rel(path)} Deployment/{dep['metadata']['name']}"
     spec = dep["spec"]
     pod = spec["template"]["spec"]
@@ -96,6 +115,7 @@ def check_deployment(c, path, dep, gpu):
         return None
     ct = containers[0]
     args = ct.get("args", [])
+    check_capacity(c, name, args, server)
     grpc_port = port_of(flag(args, "listen"), 50051)
     metrics_port = port_of(flag(args, "metrics_listen"), 9464)
     ports = {p.get("name"): p["containerPort"] for p in ct.get("ports", [])}
@@ -152,7 +172,7 @@ def check_deployment(c, path, dep, gpu):
             "metrics_port_name": "metrics"}
 
 
-def check_kubernetes(c):
+def check_kubernetes(c, server):
     kube = os.path.join(HERE, "kubernetes")
     found = {}
     for variant in ("cpu", "gpu"):
@@ -163,7 +183,7 @@ def check_kubernetes(c):
         deps = by_kind.get("Deployment", [])
         if not c.check(len(deps) == 1, f"kubernetes/{variant}: exactly one Deployment"):
             continue
-        d = check_deployment(c, *deps[0], gpu=(variant == "gpu"))
+        d = check_deployment(c, *deps[0], gpu=(variant == "gpu"), server=server)
         if d is None:
             continue
         found[variant] = d
@@ -330,9 +350,10 @@ def check_dashboard(c, rules_out):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dashboard-rules", help="write the dashboard's queries as a rules file here")
+    ap.add_argument("--server", required=True, help="the mambabev-server binary")
     a = ap.parse_args()
     c = Checker()
-    found = check_kubernetes(c)
+    found = check_kubernetes(c, a.server)
     cpu = found.get("cpu", {})
     check_prometheus(c, cpu.get("metrics_port_name", "metrics"))
     if "service" in cpu:

@@ -17,6 +17,8 @@
 
 #include <pthread.h>
 
+#include <nlohmann/json.hpp>
+
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -25,6 +27,7 @@
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
 #include "server/core/model_loader.h"
+#include "server/core/session_store.h"
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
 #include "server/metrics/prometheus_metrics.h"
@@ -49,6 +52,9 @@ ABSL_FLAG(int64_t, max_queue_delay_us, 2000, "wait for a batch to fill after its
 ABSL_FLAG(int, max_queued_frames, 64, "admitted frames not yet in a batch, over all sessions");
 ABSL_FLAG(int, max_queued_frames_per_session, 4, "admitted unfinished frames of one session");
 ABSL_FLAG(int, max_sessions, 64, "most live sessions");
+ABSL_FLAG(bool, print_capacity, false,
+          "print the session capacity these flags give the model as JSON and exit (weights are "
+          "not read)");
 ABSL_FLAG(int, max_sessions_per_tenant, 0,
           "most live sessions of one tenant (0: no per-tenant limit); the tokens file may override");
 ABSL_FLAG(int64_t, max_state_bytes_per_tenant, 0,
@@ -196,6 +202,35 @@ absl::StatusOr<ModelLoaderOptions> LoaderOptionsFromFlags() {
   return loader;
 }
 
+// --print_capacity: the session capacity `o` gives the model's config, as one JSON object on
+// stdout; the flags and config are checked as serving would check them, and no weights are read.
+// Returns the exit code: 0, or 2 for a refused config or limit.
+int PrintCapacity(const ServerOptions& o) {
+  auto refused = [](const absl::Status& status) {
+    std::fprintf(stderr, "mambabev-server: %s\n", status.ToString().c_str());
+    return 2;
+  };
+  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
+  if (!loader.ok()) return refused(loader.status());
+  absl::StatusOr<ModelConfig> config = LoadModelConfig(*loader);
+  if (!config.ok()) return refused(config.status());
+  SessionStoreOptions sessions = o.sessions;
+  sessions.reap_interval_us = 0;
+  sessions.bev_elements = config->bev_h * config->bev_w * config->embed_dims;
+  absl::StatusOr<std::unique_ptr<SessionStore>> store = SessionStore::Create(sessions);
+  if (!store.ok()) return refused(store.status());
+  const int capacity = (*store)->capacity();
+  nlohmann::json report = {
+      {"model", config->name},
+      {"state_bytes_per_session", sessions.state_bytes_per_session()},
+      {"max_sessions", sessions.max_sessions},
+      {"max_state_bytes", sessions.max_state_bytes},
+      {"session_capacity", capacity},
+      {"bound_by", capacity < sessions.max_sessions ? "max_state_bytes" : "max_sessions"}};
+  std::cout << report.dump() << "\n";
+  return 0;
+}
+
 // Loads the model and attaches it (warm-up included). Runs on the loader thread of
 // LoadOrStop, which exits before serving starts (openmp_pools.h: the worker's OpenMP pool must
 // be the process's only one).
@@ -252,6 +287,7 @@ int Run() {
     std::fprintf(stderr, "mambabev-server: %s\n", options.status().ToString().c_str());
     return 2;
   }
+  if (absl::GetFlag(FLAGS_print_capacity)) return PrintCapacity(*options);
   PrometheusMetrics metrics;
   std::unique_ptr<MetricsHttpServer> metrics_endpoint;
   const std::string metrics_listen = absl::GetFlag(FLAGS_metrics_listen);

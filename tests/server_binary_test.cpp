@@ -9,6 +9,9 @@
 #include <thread>
 #include <vector>
 
+#include <sys/wait.h>
+
+#include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
@@ -184,6 +187,34 @@ TEST(ServerBinaryTest, SigtermDuringTheModelLoadStopsWithoutWaitingForIt) {
 // The command-line rules of every binary (base/command_line.h): a flag given twice, one the
 // server does not take and a positional argument each end it with exit code 2 and a message
 // naming the argument, before anything listens.
+// Runs the server binary with `flags` to its exit; its stdout, and its exit status in *exit_code.
+std::string RunToExit(const std::string& flags, int* exit_code) {
+  FILE* pipe = popen(absl::StrCat(MAMBABEV_SERVER_BINARY, " ", flags, " 2>/dev/null").c_str(), "r");
+  std::string out;
+  char buffer[512];
+  size_t n = 0;
+  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) out.append(buffer, n);
+  const int status = pclose(pipe);
+  *exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return out;
+}
+
+TEST(ServerBinaryTest, PrintCapacityReportsTheLimitThatBindsWithoutReadingWeights) {
+  int code = -1;
+  // base: 200 x 200 x 256 float32 = 40,960,000 bytes a session; the default 1 GiB holds 26.
+  EXPECT_EQ(RunToExit("--preset=base --weights=/absent.safetensors --print_capacity", &code),
+            "{\"bound_by\":\"max_state_bytes\",\"max_sessions\":64,\"max_state_bytes\":1073741824,"
+            "\"model\":\"base\",\"session_capacity\":26,\"state_bytes_per_session\":40960000}\n");
+  EXPECT_EQ(code, 0);
+  // float16 state halves the map: 52 fit, so --max_sessions binds.
+  EXPECT_EQ(RunToExit("--preset=base --fp16_state --max_sessions=40 --print_capacity", &code),
+            "{\"bound_by\":\"max_sessions\",\"max_sessions\":40,\"max_state_bytes\":1073741824,"
+            "\"model\":\"base\",\"session_capacity\":40,\"state_bytes_per_session\":20480000}\n");
+  EXPECT_EQ(code, 0);
+  EXPECT_EQ(RunToExit("--preset=base --max_state_bytes=10 --print_capacity", &code), "");
+  EXPECT_EQ(code, 2);
+}
+
 TEST(ServerBinaryTest, RefusesARepeatedUnknownOrPositionalArgumentWithExitTwo) {
   const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
       {{"--threads=1", "--threads=2"}, "mambabev-server: --threads given twice"},

@@ -32,12 +32,22 @@ absl::StatusOr<ModelConfig> LoadConfig(const ModelLoaderOptions& options) {
 
 std::string DefaultModelDir() { return MAMBABEV_DEFAULT_MODEL_DIR; }
 
-absl::StatusOr<LoadedModel> LoadModel(const ModelLoaderOptions& requested) {
+// `requested` with a model directory resolved into its config and weights paths.
+ModelLoaderOptions ResolveModelDir(const ModelLoaderOptions& requested) {
   ModelLoaderOptions options = requested;
   if (!options.model_dir.empty()) {
     options.config_path = options.model_dir + "/config.json";
     options.weights_path = options.model_dir + "/model.safetensors";
   }
+  return options;
+}
+
+absl::StatusOr<ModelConfig> LoadModelConfig(const ModelLoaderOptions& options) {
+  return LoadConfig(ResolveModelDir(options));
+}
+
+absl::StatusOr<LoadedModel> LoadModel(const ModelLoaderOptions& requested) {
+  const ModelLoaderOptions options = ResolveModelDir(requested);
   absl::StatusOr<ModelConfig> config = LoadConfig(options);
   if (!config.ok()) return config.status();
   if (!options.weights_path.empty() && !Readable(options.weights_path)) {

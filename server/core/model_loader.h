@@ -45,4 +45,8 @@ struct LoadedModel {
 // (the message lists every missing, unexpected and mis-shaped tensor, LoadReport::ToString()).
 absl::StatusOr<LoadedModel> LoadModel(const ModelLoaderOptions& options);
 
+// The validated config LoadModel would build, without reading or building any weights: the same
+// INVALID_ARGUMENT and NOT_FOUND errors for the config.
+absl::StatusOr<ModelConfig> LoadModelConfig(const ModelLoaderOptions& options);
+
 }  // namespace mambabev::server

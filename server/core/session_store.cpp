@@ -119,11 +119,15 @@ absl::StatusOr<std::unique_ptr<SessionStore>> SessionStore::Create(const Session
 
 SessionStore::SessionStore(const SessionStoreOptions& options, Clock* clock, ServerObserver* observer)
     : options_(options),
-      capacity_(static_cast<int>(std::min<int64_t>(
-          options.max_sessions, options.max_state_bytes / options.state_bytes_per_session()))),
+      capacity_(CapacityOf(options)),
       clock_(clock),
       observer_(observer) {
   if (options_.reap_interval_us > 0) reaper_ = std::thread([this] { ReaperLoop(); });
+}
+
+int SessionStore::CapacityOf(const SessionStoreOptions& options) {
+  return static_cast<int>(std::min<int64_t>(
+      options.max_sessions, options.max_state_bytes / options.state_bytes_per_session()));
 }
 
 SessionStore::~SessionStore() {

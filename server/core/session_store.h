@@ -189,7 +189,10 @@ class SessionStore {
   // Sessions alive now, without a lock (the batcher reads it while holding its own): it may lag
   // a start or end that another thread is making.
   int live_sessions() const { return live_sessions_.load(std::memory_order_relaxed); }
-  // The effective session limit: min(max_sessions, max_state_bytes / state_bytes_per_session()).
+  // The effective session limit of `options`: min(max_sessions, max_state_bytes /
+  // state_bytes_per_session()).
+  static int CapacityOf(const SessionStoreOptions& options);
+  // CapacityOf(options()).
   int capacity() const { return capacity_; }
   // The effective session limit of `tenant`: its quota's, within capacity().
   int TenantCapacity(const std::string& tenant) const;

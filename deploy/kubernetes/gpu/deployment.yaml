@@ -71,6 +71,9 @@ spec:
             - --max_batch_size=8
             - --max_queued_frames=64
             - --max_sessions=64
+            # 64 of the base preset's 200 x 200 x 256 float32 maps (41 MB each) need 2.6 GB; the
+            # default 1 GiB would hold 26 (check_manifests.py runs --print_capacity on these args).
+            - --max_state_bytes=2684354560
             - --max_concurrent_streams=256
             - --max_session_fps=50
             - --shutdown_grace_ms=10000

@@ -104,15 +104,28 @@ class TrainerTest : public ::testing::Test {
 
 fs::path TrainerTest::root_;
 
+// 40 steps on one frame, then that frame scored as a held-out scene. On this machine the loss
+// falls 10.56 -> 3.40 and the score rises from mAP 0, NDS 0.007 (the initial weights) to mAP
+// 0.26, NDS 0.19; ten steps still score mAP 0. A trainer that does not step its optimiser, or
+// whose loss does not fall, stays near the initial weights' score.
 TEST_F(TrainerTest, OverfitsOneFrame) {
   TrainerOptions o = Options("one");
   o.queue_length = 1;
-  o.optimizer.lr = 1e-3;
+  o.optimizer.lr = 3e-3;
+  o.steps = 40;
   std::unique_ptr<Trainer> trainer = Make(o);
   ASSERT_NE(trainer, nullptr);
-  const std::vector<double> losses = Losses(*trainer, 20);
-  ASSERT_EQ(losses.size(), 20u);
-  EXPECT_LT(losses.back(), 0.75 * losses.front()) << "first " << losses.front() << " last " << losses.back();
+  const std::vector<double> losses = Losses(*trainer, 40);
+  ASSERT_EQ(losses.size(), 40u);
+  EXPECT_LT(losses.back(), 0.5 * losses.front()) << "first " << losses.front() << " last " << losses.back();
+  absl::StatusOr<std::unique_ptr<HeldOutEvaluator>> evaluator =
+      HeldOutEvaluator::Open({(root_ / "one").string()}, o.model);
+  ASSERT_TRUE(evaluator.ok()) << evaluator.status();
+  const absl::StatusOr<HeldOutResult> result =
+      (*evaluator)->Evaluate(trainer->model(), trainer->iteration());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_GT(result->score.mean_ap, 0.05);
+  EXPECT_GT(result->score.nd_score, 0.05);
 }
 
 // Mean of `field` over the first and the last `n` reports.
@@ -139,7 +152,7 @@ TEST_F(TrainerTest, EndToEndHeadsLowerTheirLossesOnOneFrame) {
   EXPECT_GT(r[0].loss_mode, 0.0);
   EXPECT_GT(r[0].loss_plan, 0.0);
   EXPECT_GT(r[0].loss, r[0].loss_motion + r[0].loss_mode + r[0].loss_plan);
-  // On this machine: motion 1.40 -> 1.12, mode 0.25 -> 0.08, plan 0.98 -> 0.36.
+  // On this machine: motion 1.40 -> 1.15, mode 0.26 -> 0.08, plan 0.97 -> 0.44.
   const auto [motion_first, motion_last] = FirstAndLast(r, &StepReport::loss_motion, 3);
   EXPECT_LT(motion_last, 0.9 * motion_first);
   const auto [mode_first, mode_last] = FirstAndLast(r, &StepReport::loss_mode, 3);
@@ -314,8 +327,6 @@ TEST_F(TrainerTest, HeldOutEvaluationIsRepeatableAndChangesNoTrainingStep) {
   EXPECT_GT(a->score.gt_boxes, 0);
   EXPECT_EQ(a->score.nd_score, b->score.nd_score);
   EXPECT_EQ(a->score.tp_errors, b->score.tp_errors);
-  EXPECT_GE(a->score.mean_ap, 0.0);
-  EXPECT_LE(a->score.nd_score, 1.0);
   for (double loss : Losses(*trainer, 2)) losses.push_back(loss);
   EXPECT_EQ(losses, whole);  // bitwise: no weight, BatchNorm statistic or random draw changed
 }

@@ -43,7 +43,7 @@ foreach(test mambabev_train_trainer_test mambabev_train_detection_scoring_test)
   endif()
 endforeach()
 # The trainer test in two CTest entries of one binary (gtest filters): the three cases that train
-# for 20 steps, and the rest. OMP_WAIT_POLICY=PASSIVE: these tensors are small, so a step is
+# for 20 or 40 steps, and the rest. OMP_WAIT_POLICY=PASSIVE: these tensors are small, so a step is
 # thousands of short OpenMP regions; with libgomp's default spin-waiting, on a loaded machine a
 # thread spins at every barrier for a partner that is not scheduled, which made the whole binary
 # 4-12x slower (213 s instead of 47 s at load 4-5 on 2 cores; OverfitsOneFrame 25-57 s instead of

@@ -201,15 +201,14 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
     EXPECT_EQ(mosaic.size(), cv::Size(3 * 480, 2 * 270));  // 224 x 126 images, 480-pixel tiles
   }
   EXPECT_FALSE(fs::exists(out / "bev" / "000003.png"));
+  // The video: one BEV picture per frame, at the pictures' size.
   ASSERT_TRUE(fs::exists(out / "bev.avi"));
   cv::VideoCapture video((out / "bev.avi").string());
-  if (video.isOpened()) {
-    int frames = 0;
-    for (cv::Mat f; video.read(f);) ++frames;
-    EXPECT_EQ(frames, 3);
-  } else {
-    EXPECT_GT(fs::file_size(out / "bev.avi"), 3u * 1000);
-  }
+  ASSERT_TRUE(video.isOpened()) << "OpenCV cannot read " << (out / "bev.avi");
+  EXPECT_EQ(video.get(cv::CAP_PROP_FRAME_COUNT), 3.0);
+  int frames = 0;
+  for (cv::Mat f; video.read(f); ++frames) EXPECT_EQ(f.size(), cv::Size(960, 960)) << frames;
+  EXPECT_EQ(frames, 3);
 }
 
 TEST_F(SceneClientsTest, StreamWithForecastsAndPlanWritesTheMotionAndPlanningPredictions) {

@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,9 +31,20 @@ struct ModelSample {
   at::Tensor prev_bev;          // [bev_h * bev_w, embed_dims] float32; undefined: no history
 };
 
+// Where sessions' BEV maps are kept between their frames: the session store keeps
+// ModelResult::bev where Run() leaves it.
+enum class StateLocation {
+  kDevice,  // the model's device: no copy per frame; on a GPU the maps take device memory
+  kHost,    // CPU memory: on a GPU, each frame copies its map in and out; device memory stays free
+};
+const char* ToString(StateLocation location);  // "device", "host"
+std::optional<StateLocation> StateLocationFromName(const std::string& name);
+
 struct ModelResult {
   Detections detections;  // ego frame, descending score, at most the model's max_detections
-  at::Tensor bev;         // [bev_h * bev_w, embed_dims] float32, owning its storage (not a view)
+  // [bev_h * bev_w, embed_dims] float32, owning its storage (not a view), where the model's
+  // state_location() says.
+  at::Tensor bev;
   // With the planning head: [kDrivingCommands, future_steps, 2] float32 CPU, ego frame (m).
   at::Tensor plan;
   // Time between consecutive forecast / plan positions, microseconds (0 without either head).
@@ -47,6 +59,11 @@ class InferenceModel {
   // equals what sample i alone would give. A failure (e.g. a LibTorch exception) is returned as
   // INTERNAL and fails the whole batch. Never throws.
   virtual absl::StatusOr<std::vector<ModelResult>> Run(const std::vector<ModelSample>& batch) = 0;
+
+  // Where Run() leaves each result's BEV map, and whether that is host (CPU) memory, where the
+  // memory bound counts it (docs/operations.md, "Memory bound").
+  virtual StateLocation state_location() const { return StateLocation::kHost; }
+  virtual bool state_in_host_memory() const { return true; }
 };
 
 }  // namespace mambabev::server

@@ -52,6 +52,10 @@ absl::StatusOr<torch::ScalarType> ParseDtype(const std::string& name, const torc
 
 }  // namespace
 
+torch::Device StateDevice(StateLocation location, torch::Device model_device) {
+  return location == StateLocation::kHost ? torch::Device(torch::kCPU) : model_device;
+}
+
 int MambaBevModelOptions::EffectiveIntraOpThreads() const {
   return intra_op_threads > 0 ? intra_op_threads
                               : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
@@ -79,7 +83,7 @@ absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::
   model.network->to(*device, *dtype);
   model.network->PrepareForInference();
   return std::unique_ptr<MambaBevInferenceModel>(
-      new MambaBevInferenceModel(std::move(model), *device, *dtype));
+      new MambaBevInferenceModel(std::move(model), *device, *dtype, options.state_location));
 }
 
 BatchInput MambaBevInferenceModel::Stack(const std::vector<ModelSample>& batch) const {
@@ -118,8 +122,8 @@ absl::StatusOr<std::vector<ModelResult>> MambaBevInferenceModel::Run(
     std::vector<ModelResult> results(batch.size());
     for (size_t i = 0; i < batch.size(); ++i) {
       results[i].detections = OnCpu(out.detections[i]);
-      results[i].bev = out.bev[static_cast<int64_t>(i)].to(torch::kFloat32, /*non_blocking=*/false,
-                                                           /*copy=*/true);
+      results[i].bev = out.bev[static_cast<int64_t>(i)].to(state_device_, torch::kFloat32,
+                                                           /*non_blocking=*/false, /*copy=*/true);
       if (out.plan.defined()) results[i].plan = out.plan[static_cast<int64_t>(i)].to(torch::kCPU, torch::kFloat32);
       results[i].future_step_us = future_step_us;
     }

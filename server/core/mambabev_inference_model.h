@@ -27,9 +27,15 @@ struct MambaBevModelOptions {
   // The network's weights and activations: "float32", "float16" (CUDA only: this CPU LibTorch
   // has no float16 kernels) or "bfloat16". Detections are decoded in float32 whatever it is.
   std::string dtype = "float32";
+  // Where sessions' BEV maps are kept (inference_model.h). kDevice by default: on a GPU it saves
+  // two copies of the map per frame; kHost frees the device memory for larger batches.
+  StateLocation state_location = StateLocation::kDevice;
   // The intra-op threads Create sets: intra_op_threads, or the hardware's cores for 0.
   int EffectiveIntraOpThreads() const;
 };
+
+// The device that holds BEV maps kept at `location` for a model on `model_device`.
+torch::Device StateDevice(StateLocation location, torch::Device model_device);
 
 class MambaBevInferenceModel : public InferenceModel {
  public:
@@ -39,15 +45,24 @@ class MambaBevInferenceModel : public InferenceModel {
       LoadedModel model, const MambaBevModelOptions& options);
 
   absl::StatusOr<std::vector<ModelResult>> Run(const std::vector<ModelSample>& batch) override;
+  StateLocation state_location() const override { return state_location_; }
+  bool state_in_host_memory() const override { return state_device_.is_cpu(); }
 
  private:
-  MambaBevInferenceModel(LoadedModel model, torch::Device device, torch::ScalarType dtype)
-      : model_(std::move(model)), device_(device), dtype_(dtype) {}
+  MambaBevInferenceModel(LoadedModel model, torch::Device device, torch::ScalarType dtype,
+                         StateLocation state_location)
+      : model_(std::move(model)),
+        device_(device),
+        dtype_(dtype),
+        state_location_(state_location),
+        state_device_(StateDevice(state_location, device)) {}
   BatchInput Stack(const std::vector<ModelSample>& batch) const;
 
   LoadedModel model_;
   torch::Device device_;
   torch::ScalarType dtype_;
+  StateLocation state_location_;
+  torch::Device state_device_;  // where Run() leaves the results' BEV maps
 };
 
 }  // namespace mambabev::server

@@ -178,5 +178,48 @@ TEST(MambaBevInferenceModel, ServesInReducedPrecisionAndRefusesWhatCannotRun) {
       << unknown.status();
 }
 
+// --state_location: on a GPU "device" keeps the maps where the network ran and "host" keeps them
+// in CPU memory; on the CPU both are CPU memory and serve the same results.
+TEST(MambaBevInferenceModel, StateLocationPlacesTheKeptMapsAndChangesNoResult) {
+  const torch::Device gpu("cuda:1");
+  EXPECT_EQ(StateDevice(StateLocation::kHost, gpu), torch::Device(torch::kCPU));
+  EXPECT_EQ(StateDevice(StateLocation::kDevice, gpu), gpu);
+  EXPECT_EQ(StateDevice(StateLocation::kDevice, torch::Device(torch::kCPU)), torch::Device(torch::kCPU));
+  EXPECT_EQ(StateLocationFromName("host"), StateLocation::kHost);
+  EXPECT_EQ(StateLocationFromName("device"), StateLocation::kDevice);
+  EXPECT_EQ(StateLocationFromName("gpu"), std::nullopt);
+
+  ModelLoaderOptions o;
+  o.preset = "small";
+  o.seed = 3;
+  const ModelConfig config = LoadModel(o).value().config;
+  MambaBevModelOptions device_options{1, "cpu", "float32"};
+  MambaBevModelOptions host_options = device_options;
+  host_options.state_location = StateLocation::kHost;
+  auto on_device = MambaBevInferenceModel::Create(LoadModel(o).value(), device_options).value();
+  auto on_host = MambaBevInferenceModel::Create(LoadModel(o).value(), host_options).value();
+  EXPECT_EQ(on_device->state_location(), StateLocation::kDevice);
+  EXPECT_EQ(on_host->state_location(), StateLocation::kHost);
+  EXPECT_TRUE(on_device->state_in_host_memory());  // the model's device is the CPU
+  EXPECT_TRUE(on_host->state_in_host_memory());
+
+  torch::manual_seed(5);
+  ModelSample sample;
+  sample.images = torch::randn({config.num_cameras, 3, config.image_height, config.image_width});
+  sample.ego2img = torch::eye(4).expand({config.num_cameras, 4, 4}).clone();
+  ModelResult a = on_device->Run({sample}).value()[0];
+  ModelResult b = on_host->Run({sample}).value()[0];
+  ASSERT_TRUE(torch::equal(a.bev, b.bev));
+  // The second frame runs on the kept map.
+  sample.prev_bev = a.bev;
+  const ModelResult a2 = on_device->Run({sample}).value()[0];
+  sample.prev_bev = b.bev;
+  const ModelResult b2 = on_host->Run({sample}).value()[0];
+  EXPECT_TRUE(b2.bev.device().is_cpu());
+  EXPECT_TRUE(torch::equal(a2.bev, b2.bev));
+  EXPECT_TRUE(torch::equal(a2.detections.boxes, b2.detections.boxes));
+  EXPECT_FALSE(torch::equal(a2.bev, a.bev));  // history changed the map
+}
+
 }  // namespace
 }  // namespace mambabev::server

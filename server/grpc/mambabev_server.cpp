@@ -183,6 +183,8 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
                                options_.batcher.max_batch_size);
     if (!warm.ok()) return warm;
   }
+  const StateLocation state_location = model->state_location();
+  const bool state_in_host_memory = model->state_in_host_memory();
   SessionStoreOptions session_options = options_.sessions;
   session_options.bev_elements = config.bev_h * config.bev_w * config.embed_dims;
   absl::StatusOr<std::unique_ptr<SessionStore>> sessions =
@@ -201,9 +203,13 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
       options_.batcher.max_batch_size);
   core_.model_info.set_state_bytes_per_session(session_options.state_bytes_per_session());
   core_.model_info.set_session_capacity(sessions_->capacity());
+  core_.model_info.set_state_location(ToString(state_location));
+  // Maps kept in device memory are bounded by max_state_bytes there, not in the process's memory.
   memory_bound_ = ComputeMemoryBound(
       config, image_options,
-      session_options.state_bytes_per_session() * int64_t{sessions_->capacity()});
+      state_in_host_memory
+          ? session_options.state_bytes_per_session() * int64_t{sessions_->capacity()}
+          : 0);
   hub_.OnMemoryBound(memory_bound_);
   hub_.OnSessionCapacity(sessions_->capacity());
   service_.Attach(&core_);

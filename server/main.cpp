@@ -63,6 +63,9 @@ ABSL_FLAG(int, max_queued_frames_per_tenant, 0,
           "most queued frames of one tenant (0: no per-tenant limit)");
 ABSL_FLAG(int64_t, max_state_bytes, int64_t{1} << 30, "most bytes of BEV state over all sessions");
 ABSL_FLAG(bool, fp16_state, false, "store BEV state as float16");
+ABSL_FLAG(std::string, state_location, "device",
+          "where sessions' BEV maps are kept: device (the model's; no copies per frame) or host "
+          "(CPU memory; frees device memory)");
 ABSL_FLAG(int64_t, session_idle_ttl_s, 60, "sessions idle longer are ended (s)");
 ABSL_FLAG(std::string, when_full, "evict", "new session when full: evict (LRU idle) or refuse");
 ABSL_FLAG(int64_t, max_history_gap_us, 2'000'000, "history resets beyond this time gap (us)");
@@ -131,6 +134,10 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   o.sessions.idle_ttl_us = absl::GetFlag(FLAGS_session_idle_ttl_s) * 1'000'000;
   o.sessions.max_history_gap_us = absl::GetFlag(FLAGS_max_history_gap_us);
   o.sessions.max_history_jump_m = absl::GetFlag(FLAGS_max_history_jump_m);
+  if (!StateLocationFromName(absl::GetFlag(FLAGS_state_location)).has_value()) {
+    return absl::InvalidArgumentError(absl::StrCat("--state_location must be device or host; was \"",
+                                                   absl::GetFlag(FLAGS_state_location), "\""));
+  }
   const std::string when_full = absl::GetFlag(FLAGS_when_full);
   if (when_full == "evict") {
     o.sessions.when_full = SessionsFullPolicy::kEvictLruIdle;
@@ -245,6 +252,7 @@ absl::Status LoadAndAttach(MambaBevServer& server) {
   model_options.intra_op_threads = absl::GetFlag(FLAGS_threads);
   model_options.device = absl::GetFlag(FLAGS_device);
   model_options.dtype = absl::GetFlag(FLAGS_dtype);
+  model_options.state_location = *StateLocationFromName(absl::GetFlag(FLAGS_state_location));
   absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> model =
       MambaBevInferenceModel::Create(*std::move(loaded), model_options);
   if (!model.ok()) return model.status();

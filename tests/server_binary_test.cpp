@@ -27,13 +27,15 @@ TEST(ServerBinaryTest, ServesADetectAndExitsCleanlyOnSigterm) {
   testing::ServerProcess process;
   const int port = process.Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
                                   "--threads=1", "--preprocess_threads=1",
-                                  "--shutdown_grace_ms=5000"});
+                                  "--shutdown_grace_ms=5000", "--state_location=host"});
   ASSERT_GT(port, 0) << process.log();
   EXPECT_GT(process.metrics_port(), 0) << process.log();
   std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);
   ASSERT_TRUE(AwaitServing(*client)) << "never SERVING";
   const v1::ModelInfo info = client->GetModelInfo().value();
   EXPECT_EQ(info.preset(), "small");
+  EXPECT_EQ(info.state_location(), "host");
+  EXPECT_EQ(info.session_capacity(), 64);
   absl::StatusOr<v1::FrameResult> result =
       client->Detect(testing::SceneFrame(info, "binary", 0, true));
   ASSERT_TRUE(result.ok()) << result.status();
@@ -220,6 +222,7 @@ TEST(ServerBinaryTest, RefusesARepeatedUnknownOrPositionalArgumentWithExitTwo) {
       {{"--threads=1", "--threads=2"}, "mambabev-server: --threads given twice"},
       {{"--thread=1"}, "mambabev-server: unknown flag --thread"},
       {{"small"}, "mambabev-server: expected --flag=value, got \"small\""},
+      {{"--state_location=gpu"}, "--state_location must be device or host; was \"gpu\""},
   };
   for (const auto& [flags, message] : cases) {
     testing::ServerProcess process;

@@ -46,7 +46,7 @@ MHD_Result Reply(MHD_Connection* connection, unsigned status, const char* conten
 MHD_Result Handle(void* cls, MHD_Connection* connection, const char* url, const char* method,
                   const char* /*version*/, const char* /*upload_data*/,
                   size_t* /*upload_data_size*/, void** /*request_state*/) {
-  const auto* registry = static_cast<const prometheus::Registry*>(cls);
+  const auto* routes = static_cast<const MetricsHttpServer::Routes*>(cls);
   if (std::strcmp(method, MHD_HTTP_METHOD_GET) != 0 &&
       std::strcmp(method, MHD_HTTP_METHOD_HEAD) != 0) {
     return Reply(connection, MHD_HTTP_METHOD_NOT_ALLOWED, "text/plain", "GET or HEAD only\n",
@@ -55,7 +55,12 @@ MHD_Result Handle(void* cls, MHD_Connection* connection, const char* url, const 
   // `url` is the path, the query string already split off.
   if (std::strcmp(url, "/metrics") == 0) {
     return Reply(connection, MHD_HTTP_OK, kTextFormat,
-                 prometheus::TextSerializer().Serialize(registry->Collect()));
+                 prometheus::TextSerializer().Serialize(routes->registry->Collect()));
+  }
+  if (std::strcmp(url, "/ready") == 0 && routes->ready) {
+    return routes->ready() ? Reply(connection, MHD_HTTP_OK, "text/plain", "SERVING\n")
+                           : Reply(connection, MHD_HTTP_SERVICE_UNAVAILABLE, "text/plain",
+                                   "NOT_SERVING\n");
   }
   if (std::strcmp(url, "/") == 0) {
     return Reply(connection, MHD_HTTP_OK, "text/html", "<a href=\"/metrics\">/metrics</a>\n");
@@ -87,7 +92,8 @@ absl::StatusOr<sockaddr_in> ParseAddress(const std::string& bind_address) {
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Serve(
-    const std::string& bind_address, std::shared_ptr<prometheus::Registry> registry) {
+    const std::string& bind_address, std::shared_ptr<prometheus::Registry> registry,
+    std::function<bool()> ready) {
   absl::StatusOr<sockaddr_in> address = ParseAddress(bind_address);
   if (!address.ok()) return address.status();
   // The listen socket is opened here rather than by MHD so that a failure names its cause.
@@ -104,14 +110,14 @@ absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Serve(
     return absl::UnavailableError(absl::StrCat("metrics: could not listen on ", bind_address, ": ", why));
   }
   std::unique_ptr<MetricsHttpServer> server(
-      new MetricsHttpServer(ntohs(address->sin_port), std::move(registry)));
+      new MetricsHttpServer(ntohs(address->sin_port), Routes{std::move(registry), std::move(ready)}));
   const unsigned poller = MHD_is_feature_supported(MHD_FEATURE_EPOLL) == MHD_YES
                               ? MHD_USE_EPOLL
                               : MHD_USE_POLL;
   // From here on MHD owns `fd`: MHD_stop_daemon closes it, and so does a failed start.
   server->daemon_ = MHD_start_daemon(
       MHD_USE_INTERNAL_POLLING_THREAD | poller, /*port=*/0, /*apc=*/nullptr, nullptr, &Handle,
-      server->registry_.get(),
+      const_cast<Routes*>(&server->routes_),
       MHD_OPTION_LISTEN_SOCKET, static_cast<MHD_socket>(fd),
       MHD_OPTION_CONNECTION_TIMEOUT, static_cast<unsigned int>(kConnectionTimeoutSeconds),
       MHD_OPTION_CONNECTION_LIMIT, static_cast<unsigned int>(kConnectionLimit),
@@ -126,8 +132,8 @@ absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Serve(
   return server;
 }
 
-MetricsHttpServer::MetricsHttpServer(int port, std::shared_ptr<prometheus::Registry> registry)
-    : port_(port), registry_(std::move(registry)) {}
+MetricsHttpServer::MetricsHttpServer(int port, Routes routes)
+    : port_(port), routes_(std::move(routes)) {}
 
 MetricsHttpServer::~MetricsHttpServer() {
   if (daemon_ != nullptr) MHD_stop_daemon(daemon_);

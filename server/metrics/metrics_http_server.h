@@ -10,8 +10,9 @@
 //
 // Protocol: HTTP/1.1, one request per connection (every response carries `Connection: close`).
 // GET or HEAD /metrics: 200 with the text format (version 0.0.4), serialized by
-// prometheus::TextSerializer from the registry at that moment; GET /: 200 with a link; other
-// paths 404; other methods 405 (with `Allow: GET, HEAD`), answered without reading a body. What
+// prometheus::TextSerializer from the registry at that moment; GET /ready (with a readiness
+// callback): 200 "SERVING" while it returns true, else 503 "NOT_SERVING", for proxies' health
+// checks (deploy/haproxy); GET /: 200 with a link; other paths 404; other methods 405 (with `Allow: GET, HEAD`), answered without reading a body. What
 // MHD cannot parse it answers itself and closes: 400 for a malformed request, 505 for an unknown
 // HTTP version, 414/431 when the request line or headers outgrow kConnectionMemoryBytes; a first
 // line without a space is closed unanswered.
@@ -35,6 +36,7 @@
 #pragma once
 
 #include <cstddef>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -48,6 +50,11 @@ namespace mambabev::server {
 
 class MetricsHttpServer {
  public:
+  // What the endpoint serves.
+  struct Routes {
+    std::shared_ptr<prometheus::Registry> registry;  // /metrics
+    std::function<bool()> ready;                     // /ready; empty: no /ready (404)
+  };
   static constexpr unsigned kConnectionTimeoutSeconds = 5;
   static constexpr unsigned kConnectionLimit = 1024;
   static constexpr unsigned kPerIpConnectionLimit = 64;
@@ -59,8 +66,11 @@ class MetricsHttpServer {
   // `bind_address` is HOST:PORT (HOST an IPv4 address or "localhost"; port 0 picks a free one).
   // INVALID_ARGUMENT for a malformed address, UNAVAILABLE when it cannot be bound or the daemon
   // cannot start.
+  // `ready`, when set, answers /ready; it runs on the daemon's thread and must be cheap and
+  // thread-safe.
   static absl::StatusOr<std::unique_ptr<MetricsHttpServer>> Serve(
-      const std::string& bind_address, std::shared_ptr<prometheus::Registry> registry);
+      const std::string& bind_address, std::shared_ptr<prometheus::Registry> registry,
+      std::function<bool()> ready = nullptr);
   ~MetricsHttpServer();
   MetricsHttpServer(const MetricsHttpServer&) = delete;
   MetricsHttpServer& operator=(const MetricsHttpServer&) = delete;
@@ -68,11 +78,11 @@ class MetricsHttpServer {
   int port() const { return port_; }
 
  private:
-  MetricsHttpServer(int port, std::shared_ptr<prometheus::Registry> registry);
+  MetricsHttpServer(int port, Routes routes);
 
   const int port_;
-  const std::shared_ptr<prometheus::Registry> registry_;
-  MHD_Daemon* daemon_ = nullptr;  // its access handler reads *registry_ (its closure)
+  const Routes routes_;  // the access handler's closure, read on the daemon's thread
+  MHD_Daemon* daemon_ = nullptr;
 };
 
 }  // namespace mambabev::server

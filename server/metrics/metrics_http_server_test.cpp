@@ -231,6 +231,22 @@ TEST(MetricsHttpServerHostileClientsTest, ScrapesStayFastWhileIdleSlowAndGarbage
   EXPECT_EQ(unconnected, 0);
 }
 
+TEST(MetricsHttpServerTest, ReadyFollowsItsCallbackAndIsAbsentWithoutOne) {
+  auto registry = std::make_shared<prometheus::Registry>();
+  std::atomic<bool> serving{false};
+  auto server =
+      MetricsHttpServer::Serve("127.0.0.1:0", registry, [&serving] { return serving.load(); }).value();
+  const Reply loading = Exchange(server->port(), Get("/ready"));
+  EXPECT_EQ(loading.status, 503) << loading.head;
+  EXPECT_EQ(loading.body, "NOT_SERVING\n");
+  serving = true;
+  const Reply ready = Exchange(server->port(), Get("/ready"));
+  EXPECT_EQ(ready.status, 200) << ready.head;
+  EXPECT_EQ(ready.body, "SERVING\n");
+  Fixture without;  // no callback
+  EXPECT_EQ(Exchange(without.port(), Get("/ready")).status, 404);
+}
+
 TEST(MetricsHttpServerHostileClientsTest, AnswersOnlyGetAndHeadOfTheTwoPaths) {
   Fixture f;
   const Reply metrics = Exchange(f.port(), Get("/metrics?debug=1"));

@@ -213,7 +213,10 @@ void PrometheusMetrics::OnStreamCount(int streams) { streams_active_.Set(streams
 
 void PrometheusMetrics::OnUnauthenticated() { unauthenticated_.Increment(); }
 
-void PrometheusMetrics::OnServing(bool serving) { serving_.Set(serving ? 1 : 0); }
+void PrometheusMetrics::OnServing(bool serving) {
+  serving_.Set(serving ? 1 : 0);
+  serving_now_.store(serving, std::memory_order_release);
+}
 
 void PrometheusMetrics::OnFrameBytesHeld(int64_t bytes) {
   frame_bytes_held_.Set(static_cast<double>(bytes));

@@ -10,6 +10,8 @@
 // Threading: every method is thread-safe and short (prometheus-cpp's own per-metric locks).
 #pragma once
 
+#include <atomic>
+
 #include <array>
 #include <memory>
 #include <string>
@@ -55,6 +57,8 @@ class PrometheusMetrics final : public ServerObserver {
   void OnStreamCount(int streams) override;
   void OnUnauthenticated() override;
   void OnServing(bool serving) override;
+  // The latest OnServing value (false before the first): what /ready answers. Any thread.
+  bool serving() const { return serving_now_.load(std::memory_order_acquire); }
   void OnFrameBytesHeld(int64_t bytes) override;
   void OnMemoryBound(const MemoryBound& bound) override;
   void OnSessionCapacity(int sessions) override;
@@ -82,6 +86,7 @@ class PrometheusMetrics final : public ServerObserver {
   prometheus::Counter& worker_failures_;
   prometheus::Gauge& worker_healthy_;
   prometheus::Gauge& serving_;
+  std::atomic<bool> serving_now_{false};
   prometheus::Gauge& streams_active_;
   prometheus::Gauge& frame_bytes_held_;
   prometheus::Family<prometheus::Gauge>& memory_bound_;

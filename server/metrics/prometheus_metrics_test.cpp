@@ -72,7 +72,9 @@ TEST(PrometheusMetricsTest, GaugesFollowTheLatestValueAndSessionsByReason) {
   m.OnHistoryReset(HistoryResetReason::kTimeGap);
   m.OnResultWritten(1500);
   m.OnUnauthenticated();
+  EXPECT_FALSE(m.serving());
   m.OnServing(true);
+  EXPECT_TRUE(m.serving());
   m.OnSessionCapacity(26);
   std::string text = Text(m);
   EXPECT_TRUE(HasSample(text, "mambabev_queue_depth", "3")) << text;

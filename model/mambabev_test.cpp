@@ -123,9 +123,10 @@ TEST(MambaBEV, RunsInTheDtypeOfItsWeightsCloseToFloat32) {
   std::printf("bfloat16 vs float32: bev %.4f, logits %.4f, boxes %.4f (relative L2)\n",
               relative(got.bev, want.bev), relative(got.cls_logits, want.cls_logits),
               relative(got.box_codes, want.box_codes));
-  EXPECT_LT(relative(got.bev, want.bev), 0.05);
-  EXPECT_LT(relative(got.cls_logits, want.cls_logits), 0.05);
-  EXPECT_LT(relative(got.box_codes, want.box_codes), 0.05);
+  // Measured: bev 0.0086, logits 0.0022, boxes 0.0079; bfloat16 rounds each value by up to 2^-8.
+  EXPECT_LT(relative(got.bev, want.bev), 0.015);
+  EXPECT_LT(relative(got.cls_logits, want.cls_logits), 0.005);
+  EXPECT_LT(relative(got.box_codes, want.box_codes), 0.015);
 }
 
 TEST(MambaBEV, HistoryChangesTheResultAndIsIgnoredWithoutTemporalFusion) {

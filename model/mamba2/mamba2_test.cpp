@@ -4,6 +4,7 @@
 
 #include <string>
 #include <tuple>
+#include <utility>
 #include <vector>
 
 namespace mambabev {
@@ -130,6 +131,35 @@ TEST(SsdScanTest, FusedConvertsDtypeAndKeepsItsGradientsDtype) {
   const torch::Tensor dispatched =
       SsdScan(ScanPath::kSequential, x, in.dt, in.A, in.Bm, in.Cm, in.D, 8);
   EXPECT_TRUE(dispatched.requires_grad());
+}
+
+// bfloat16 inputs over a long sequence whose state only grows: decay ~1 (A = -1e-3, dt = 0.05)
+// and positive x, B and C, so after t steps the state is ~t times each step's input. A state held
+// in bfloat16 (8 significant bits) stops absorbing inputs once it is ~2^8 of them: by L = 2048
+// its output is off by most of its value (the sequential scan computing in its input dtype: 0.71
+// of the largest output; the chunked one, 16-step chunks: 0.11). Accumulating in float32, every
+// scan is within the rounding of its bfloat16 output, 2^-8 of the largest value (0.0027 here).
+TEST(SsdScanTest, BFloat16InputsAccumulateTheStateInFloat32) {
+  torch::manual_seed(31);
+  constexpr int64_t kLength = 2048, kHeads = 2, kHeaddim = 8, kState = 8;
+  const auto bf16 = [](const torch::Tensor& t) { return t.to(torch::kBFloat16); };
+  const torch::Tensor x = bf16(torch::empty({1, kLength, kHeads, kHeaddim}).uniform_(0.5, 1.0));
+  const torch::Tensor dt = bf16(torch::full({1, kLength, kHeads}, 0.05));
+  const torch::Tensor A = bf16(torch::full({kHeads}, -1e-3));
+  const torch::Tensor Bm = bf16(torch::empty({1, kLength, 1, kState}).uniform_(0.5, 1.0));
+  const torch::Tensor Cm = bf16(torch::empty({1, kLength, 1, kState}).uniform_(0.5, 1.0));
+  const torch::Tensor D = bf16(torch::ones({kHeads}));
+  const auto f32 = [](const torch::Tensor& t) { return t.to(torch::kFloat); };
+  // The same bfloat16 values, scanned in float32: the inputs' rounding is not the scan's error.
+  const torch::Tensor ref = SsdScanSequential(f32(x), f32(dt), f32(A), f32(Bm), f32(Cm), f32(D));
+  const std::pair<const char*, torch::Tensor> scans[] = {
+      {"sequential", SsdScanSequential(x, dt, A, Bm, Cm, D)},
+      {"chunked", SsdScanChunked(x, dt, A, Bm, Cm, D, 16)},
+      {"fused", SsdScanFused(x, dt, A, Bm, Cm, D, 16)}};
+  for (const auto& [name, y] : scans) {
+    EXPECT_EQ(y.scalar_type(), torch::kBFloat16) << name;
+    EXPECT_LT(MaxRelDiff(f32(y), ref), 1.0 / 256) << name;
+  }
 }
 
 TEST(SsdScanTest, RejectsMisshapenInputsNamingThem) {

@@ -163,7 +163,7 @@ TEST(MambaBevInferenceModel, ServesInReducedPrecisionAndRefusesWhatCannotRun) {
   EXPECT_EQ(got.detections.boxes.scalar_type(), torch::kFloat32);
   EXPECT_EQ(got.detections.boxes.size(0), want.detections.boxes.size(0));
   const double relative = ((got.bev - want.bev).norm() / want.bev.norm()).item<double>();
-  EXPECT_LT(relative, 0.1);
+  EXPECT_LT(relative, 0.012);  // measured 0.0070
   EXPECT_GT(relative, 0.0);  // it did run in bfloat16
 
   const absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> half =

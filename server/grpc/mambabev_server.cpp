@@ -16,6 +16,7 @@
 #include <grpcpp/server_builder.h>
 
 #include "absl/strings/str_cat.h"
+#include "server/core/log.h"
 #include "server/core/model_info.h"
 #include "server/core/preprocessor.h"
 #include "server/grpc/convert.h"
@@ -289,7 +290,13 @@ bool MambaBevServer::Shutdown(absl::Time deadline) {
   }
   SetServing(false);
   service_.BeginShutdown();
-  const bool drained = batcher_ == nullptr || batcher_->Drain(deadline);
+  const absl::Time start = absl::Now();
+  Log(LogLevel::kInfo, "drain_start",
+      {{"open_streams", service_.open_streams()},
+       {"queued_frames", batcher_ == nullptr ? 0 : batcher_->queued_frames()},
+       {"grace_ms", std::max<int64_t>(0, absl::ToInt64Milliseconds(deadline - start))}});
+  DrainReport drain;
+  const bool drained = batcher_ == nullptr || batcher_->Drain(deadline, &drain);
   service_.EndCalls(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
   // A drain that ran to (or past) its deadline must not cut off the results it just produced.
   const absl::Time flushed_by = absl::Now() + absl::Milliseconds(options_.result_flush_ms);
@@ -298,6 +305,13 @@ bool MambaBevServer::Shutdown(absl::Time deadline) {
   server_->Wait();
   stop_housekeeping_.Notify();
   if (housekeeping_.joinable()) housekeeping_.join();
+  Log(LogLevel::kInfo, "drain_end",
+      {{"in_time", drained},
+       {"frames_pending", drain.frames_pending},
+       {"frames_finished", drain.frames_finished},
+       {"frames_unstarted", drain.frames_unstarted},
+       {"frames_refused", service_.frames_refused_in_shutdown()},
+       {"elapsed_ms", absl::ToInt64Milliseconds(absl::Now() - start)}});
   return drained;
 }
 

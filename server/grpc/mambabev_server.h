@@ -8,7 +8,9 @@
 //                   frame gets its result, or UNAVAILABLE if it had not started by `t`); open
 //                   streams finish UNAVAILABLE after their results, given up to
 //                   result_flush_ms past the drain to write them; grpc::Server::Shutdown then
-//                   cancels whatever is left. Called by the destructor if not before.
+//                   cancels whatever is left. Logs drain_start (open streams, queued frames)
+//                   and drain_end (frames finished, answered UNAVAILABLE unstarted, refused;
+//                   elapsed). Called by the destructor if not before.
 // A housekeeping thread turns health NOT_SERVING when the worker breaks (Batcher::status) and
 // ends WatchSession calls of sessions that no longer exist (a session ending between a call's
 // check and its registration; the hub ends the others at once), every

@@ -132,6 +132,11 @@ bool MambaBevService::AwaitStreamsDone(absl::Time deadline) {
 
 bool MambaBevService::NoStreamsOpen() const { return streams_.empty(); }
 
+int MambaBevService::open_streams() const {
+  absl::MutexLock lock(&mu_);
+  return static_cast<int>(streams_.size());
+}
+
 absl::StatusOr<MambaBevService::Caller> MambaBevService::BeginCall(
     const grpc::CallbackServerContext& context, const std::string* session_in_message) const {
   MAMBABEV_ASSIGN_OR_RETURN(std::string tenant, Authenticate(context));
@@ -161,8 +166,12 @@ absl::Status MambaBevService::Submit(FrameRequest frame, Batcher::Callback done,
                                      Batcher::DecodedCallback decoded) {
   absl::StatusOr<const ServiceCore*> core = ReadyCore();
   if (!core.ok()) return core.status();
-  if (shutting_down_.load()) return absl::UnavailableError("the server is shutting down");
-  return (*core)->batcher->Submit(std::move(frame), std::move(done), std::move(decoded));
+  absl::Status submitted =
+      shutting_down_.load()
+          ? absl::UnavailableError("the server is shutting down")
+          : (*core)->batcher->Submit(std::move(frame), std::move(done), std::move(decoded));
+  if (absl::IsUnavailable(submitted) && shutting_down_.load()) refused_in_shutdown_.fetch_add(1);
+  return submitted;
 }
 
 void MambaBevService::FinishWith(grpc::CallbackServerContext* context,

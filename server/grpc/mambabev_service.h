@@ -79,6 +79,10 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
   void Attach(const ServiceCore* core);
   // New frames are refused with UNAVAILABLE from now on.
   void BeginShutdown();
+  // Frames refused UNAVAILABLE since BeginShutdown (by the service, or by the draining batcher).
+  int64_t frames_refused_in_shutdown() const { return refused_in_shutdown_.load(); }
+  // Open StreamScene calls.
+  int open_streams() const;
   // Open streams finish with `status` after writing their pending results; watchers too; streams
   // started later end at once.
   void EndCalls(const grpc::Status& status);
@@ -161,8 +165,9 @@ class MambaBevService final : public v1::MambaBEV::CallbackService {
   const TenantAuthenticator auth_;
   std::atomic<const ServiceCore*> core_{nullptr};
   std::atomic<bool> shutting_down_{false};
+  std::atomic<int64_t> refused_in_shutdown_{0};
   FrameByteBudget frame_bytes_;
-  absl::Mutex mu_;
+  mutable absl::Mutex mu_;
   std::set<StreamSceneReactor*> streams_ ABSL_GUARDED_BY(mu_);
   bool calls_ended_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status end_status_ ABSL_GUARDED_BY(mu_);

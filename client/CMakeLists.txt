@@ -12,7 +12,7 @@ add_library(mambabev_client STATIC
 )
 target_include_directories(mambabev_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_client PUBLIC mambabev_proto gRPC::grpc++ absl::status
-                      absl::statusor absl::strings)
+                      absl::statusor absl::strings absl::synchronization)
 target_compile_options(mambabev_client PRIVATE ${MAMBABEV_WARNINGS})
 
 add_executable(mambabev-client client_main.cpp)

@@ -36,6 +36,9 @@ absl::Status ValidateOptions(const ClientOptions& o) {
   if (o.call_timeout_ms <= 0) return invalid("call_timeout_ms", "positive", o.call_timeout_ms);
   if (o.stream_timeout_ms <= 0) return invalid("stream_timeout_ms", "positive", o.stream_timeout_ms);
   if (o.max_message_bytes <= 0) return invalid("max_message_bytes", "positive", o.max_message_bytes);
+  if (o.stream_window_frames <= 0) {
+    return invalid("stream_window_frames", "positive", o.stream_window_frames);
+  }
   if (o.tls_cert_file.empty() != o.tls_key_file.empty()) {
     return absl::InvalidArgumentError("tls_cert_file and tls_key_file must be given together");
   }

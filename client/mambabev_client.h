@@ -77,6 +77,11 @@ struct ClientOptions {
   int64_t stream_timeout_ms = 3'600'000;
   // Largest message the client accepts / sends, bytes. Must be positive.
   int max_message_bytes = 64 << 20;
+  // Frames a SceneStream keeps sent and unanswered (scene_stream.h): Send waits for a result
+  // before sending more. The default is the server's --max_frames_in_flight_per_stream default;
+  // a server reads no more of a stream than its own limit, so frames beyond it would only wait
+  // in transport buffers. Must be positive.
+  int stream_window_frames = 4;
   RetryPolicy retry;
 };
 

@@ -6,7 +6,9 @@
 namespace mambabev::client {
 
 SceneStream::SceneStream(MambaBevClient* client, std::string session_id)
-    : session_id_(std::move(session_id)), max_message_bytes_(client->options().max_message_bytes) {
+    : session_id_(std::move(session_id)),
+      window_(client->options().stream_window_frames),
+      max_message_bytes_(client->options().max_message_bytes) {
   context_.set_deadline(std::chrono::system_clock::now() +
                         std::chrono::milliseconds(client->options().stream_timeout_ms));
   AddCallMetadata(client->options(), session_id_, &context_);
@@ -21,6 +23,18 @@ SceneStream::~SceneStream() {
 }
 
 bool SceneStream::Send(v1::Frame frame) {
+  {
+    absl::MutexLock lock(&mu_);
+    while (!reads_done_ && unanswered_ >= window_) {
+      if (reading_) {
+        mu_.Await(absl::Condition(this, &SceneStream::WindowOpenOrNoReadInProgress));
+      } else {
+        ReadOneLocked();
+      }
+    }
+    if (reads_done_) return false;  // the call has ended: no frame can be answered any more
+    ++unanswered_;
+  }
   frame.set_session_id(session_id_);
   if (restart_pending_.exchange(false)) frame.set_start_of_scene(true);
   return stream_->Write(frame);
@@ -29,11 +43,37 @@ bool SceneStream::Send(v1::Frame frame) {
 bool SceneStream::CloseSend() { return stream_->WritesDone(); }
 
 bool SceneStream::Read(v1::FrameResult* result) {
-  if (!stream_->Read(result)) return false;
-  if (result->status().code() == static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION)) {
+  absl::MutexLock lock(&mu_);
+  while (!reads_done_ && received_.empty()) {
+    if (reading_) {
+      mu_.Await(absl::Condition(this, &SceneStream::ResultOrNoReadInProgress));
+    } else {
+      ReadOneLocked();
+    }
+  }
+  if (received_.empty()) return false;
+  *result = std::move(received_.front());
+  received_.pop_front();
+  return true;
+}
+
+void SceneStream::ReadOneLocked() {
+  reading_ = true;
+  mu_.Unlock();
+  v1::FrameResult result;
+  const bool ok = stream_->Read(&result);
+  // Marked as soon as it arrives, so that a Send which received it restarts the scene at once.
+  if (ok && result.status().code() == static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION)) {
     restart_pending_.store(true);
   }
-  return true;
+  mu_.Lock();
+  reading_ = false;
+  if (ok) {
+    --unanswered_;
+    received_.push_back(std::move(result));
+  } else {
+    reads_done_ = true;
+  }
 }
 
 absl::Status SceneStream::Finish() {

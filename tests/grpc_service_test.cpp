@@ -518,6 +518,12 @@ TEST_F(GrpcServiceTest, CancelDropsTheFramesNotYetRunAndANewStreamSendsThemAgain
   }
 }
 
+// The client library keeps as many frames of a stream unanswered as the server reads by default.
+TEST(GrpcServiceDefaultsTest, TheClientsStreamWindowIsTheServersInFlightLimit) {
+  EXPECT_EQ(client::ClientOptions().stream_window_frames,
+            server::ServiceOptions().max_frames_in_flight_per_stream);
+}
+
 // A client that sends frames and never reads its results: its window (a tiny one here) fills,
 // its writes stop completing, and the stream stops reading once max_frames_in_flight_per_stream
 // results are unwritten, so it gets no more worker time; a reading stream meanwhile runs on.

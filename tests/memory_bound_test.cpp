@@ -95,10 +95,13 @@ TEST(MemoryBoundTest, OverloadStaysUnderTheExportedBound) {
   EXPECT_EQ(Sample(before, "mambabev_memory_bound_bytes{part=\"session_state\"}"),
             96.0 * client->GetModelInfo()->state_bytes_per_session());
 
+  // --window far above the server's in-flight limit: every stream pushes frames into the
+  // server's transport, as a client without a window of its own would.
   int exit_code = 0;
   const std::string report = RunCommand(std::string(MAMBABEV_LOADGEN_BINARY) + " --server=127.0.0.1:" +
                                      std::to_string(port) +
-                                     " --sessions=80 --fps=5 --frames=0 --duration_s=15 --json",
+                                     " --sessions=80 --fps=5 --frames=0 --duration_s=15 "
+                                     "--window=1000 --json",
                                  &exit_code);
   // Every stream ended OK; refused frames are counted, not failures of the run.
   EXPECT_NE(report.find("\"stream_status\":{\"OK\":80}"), std::string::npos) << report;

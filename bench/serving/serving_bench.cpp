@@ -321,7 +321,7 @@ struct ServedModel {
   v1::ModelInfo info;
 };
 
-ServedModel StartServer() {
+ServedModel StartServer(int in_flight) {
   ModelConfig config;
   std::unique_ptr<server::MambaBevInferenceModel> model =
       server::RunOnExitingThread([&config] { return LoadNetwork(&config); });
@@ -335,6 +335,7 @@ ServedModel StartServer() {
   if (!served.server->AttachModel(std::move(model), config, "random-init:seed=0").ok()) std::abort();
   client::ClientOptions client_options;
   client_options.target = absl::StrFormat("127.0.0.1:%d", served.server->port());
+  client_options.stream_window_frames = in_flight;  // the sessions keep that many unanswered
   served.client = client::MambaBevClient::Create(client_options).value();
   served.info = served.client->GetModelInfo().value();
   return served;
@@ -349,7 +350,8 @@ int Run() {
   const std::vector<std::string> windows = absl::StrSplit(absl::GetFlag(FLAGS_in_flight), ',');
   for (const std::string& window : windows) {
     for (const std::string& text : counts) {
-      ServedModel served = StartServer();  // its worker has no OpenMP pool until its first frame
+      // Its worker has no OpenMP pool until its first frame.
+      ServedModel served = StartServer(std::stoi(window));
       // The bare loop right before and right after each server point (once the server's worker,
       // and with it its OpenMP pool, is gone): this machine's speed drifts by 10-20% within a
       // minute, so each ratio compares neighbours in time.

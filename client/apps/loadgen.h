@@ -2,9 +2,9 @@
 // own StreamScene call, sending scene frames (a scene directory, cycled) or synthetic frames built
 // from the server's model info (client/synthetic_frame.h).
 //
-// Pacing per session: fps > 0 sends frame i at start + i / fps (open loop; a frame waits in gRPC
-// flow control when the server holds enough of the stream); fps = 0 is closed loop: frame i + 1
-// goes out when the result of frame i has arrived. A session stops after `frames` frames
+// Pacing per session: fps > 0 sends frame i at start + i / fps (open loop; a frame waits while
+// the stream has client.stream_window_frames frames unanswered, scene_stream.h); fps = 0 is
+// closed loop: frame i + 1 goes out when the result of frame i has arrived. A session stops after `frames` frames
 // (0: no limit) or once `duration_s` has passed (0: no limit), whichever comes first; at least
 // one of the two must be set.
 //

@@ -1,7 +1,7 @@
 // build/bin/mambabev-loadgen: concurrent StreamScene sessions against a server (loadgen.h).
 //
 //   mambabev-loadgen --server=HOST:PORT --sessions=N --frames=M [--scene=DIR] [--fps=F]
-//                    [--duration_s=T] [--sweep=1,2,4,8] [--json] [TLS / token flags]
+//                    [--duration_s=T] [--sweep=1,2,4,8] [--window=K] [--json] [TLS / token flags]
 // Prints a report per run (per sweep point) on stdout, or one JSON object per line with --json;
 // a progress line on stderr when stderr is a terminal. Exit status 0 when every frame got an OK
 // result, 1 when some did not, 2 for bad flags or a failed setup.
@@ -28,13 +28,16 @@ ABSL_FLAG(std::string, sweep, "", "comma-separated session counts, one run each 
           "--sessions)");
 ABSL_FLAG(bool, json, false, "one JSON object per run on stdout");
 ABSL_FLAG(float, score_threshold, 0.0f, "frame option score_threshold");
+ABSL_FLAG(int, window, 4, "frames a session keeps sent and unanswered (the server's "
+          "--max_frames_in_flight_per_stream default); more push into the server's transport");
 
 namespace mambabev::client {
 namespace {
 
 constexpr char kUsage[] =
     "  mambabev-loadgen --server=HOST:PORT --sessions=N --frames=M [--scene=DIR] [--fps=F]\n"
-    "                   [--duration_s=T] [--sweep=1,2,4,8] [--json] [TLS / token flags]\n"
+    "                   [--duration_s=T] [--sweep=1,2,4,8] [--window=K] [--json]\n"
+    "                   [TLS / token flags]\n"
     "    Concurrent StreamScene sessions against a server: a report per run (per sweep point).\n"
     "    Exit codes: 0 every frame got an OK result, 1 some did not, 2 bad flags or setup.\n";
 
@@ -42,7 +45,8 @@ const CommandSpec& Spec() {
   static const CommandSpec* const kSpec = [] {
     auto* spec = new CommandSpec{"mambabev-loadgen", kUsage, ConnectionFlagNames(), {}};
     for (const char* name :
-         {"sessions", "frames", "scene", "fps", "duration_s", "sweep", "json", "score_threshold"}) {
+         {"sessions", "frames", "scene", "fps", "duration_s", "sweep", "json", "score_threshold",
+          "window"}) {
       spec->flags.push_back(name);
     }
     return spec;
@@ -57,6 +61,12 @@ int Run() {
     return 2;
   }
   ClientOptions client_options = *std::move(connection);
+  client_options.stream_window_frames = absl::GetFlag(FLAGS_window);
+  if (client_options.stream_window_frames <= 0) {
+    std::fprintf(stderr, "mambabev-loadgen: --window must be positive; was %d\n",
+                 client_options.stream_window_frames);
+    return 2;
+  }
   std::vector<int> sweep;
   const std::string sweep_flag = absl::GetFlag(FLAGS_sweep);
   if (sweep_flag.empty()) {

@@ -11,15 +11,15 @@
 //                      the BEV plots then draw them too
 // NNNNNN is the frame's index in the scene.
 //
-// Pacing: as fast as the stream takes them (the server's in-flight limit and gRPC flow control
-// hold the writer back), or with `realtime` at the scene's own timestamps: the first frame at
-// once, frame k at t0 + (timestamp_k - timestamp_0).
+// Pacing: as fast as the stream takes them (SceneStream's window of unanswered frames,
+// ClientOptions::stream_window_frames, holds the writer back), or with `realtime` at the scene's
+// own timestamps: the first frame at once, frame k at t0 + (timestamp_k - timestamp_0).
 //
 // The line of an OK result carries the server's latency (`server`: the result's
 // timings.total_us, admitted -> result ready), this client's round trip (`client`: the frame
 // queued for sending -> its result read) and their difference (`wait`: time the frame spent
-// before the server admitted it, in this client's send queue, gRPC flow control and on the
-// network, plus the result's way back), then the batch size and the server's stages. The summary
+// before the server admitted it, in this client's send queue and window and on the network, plus
+// the result's way back), then the batch size and the server's stages. The summary
 // line gives the mean and maximum of the three over the OK results.
 //
 // Stream-level RESOURCE_EXHAUSTED (scene_stream.h): refused by the server's stream limit (with a

@@ -407,8 +407,10 @@ class MambaBevClient:
         """Streams `frames` (a list of Frame) as one scene over StreamScene, following the error
         policy of the module comment; yields a SceneResult per frame, in frame order.
 
-        Every frame's session_id is set to `session_id`. At most `window` frames are in flight
-        (the server holds a few per stream; see its --max_frames_in_flight_per_stream).
+        Every frame's session_id is set to `session_id`. At most `window` frames are sent and
+        unanswered; the next is sent once a result arrives. The default is the server's
+        --max_frames_in_flight_per_stream default: the server reads no more of a stream, so
+        further frames would only wait in its transport (back-pressure, not an error).
         Stream-level failures other than a refused stream raise grpc.RpcError; a frame over a
         message size limit raises MessageTooLargeError (not retried).
         """
@@ -528,7 +530,8 @@ def main(argv=None):
     parser.add_argument("--token", default="", help="bearer token (authorization metadata)")
     parser.add_argument("--tenant", default="",
                         help="x-mambabev-tenant metadata, for servers without tokens")
-    parser.add_argument("--window", type=int, default=4, help="frames in flight")
+    parser.add_argument("--window", type=int, default=4,
+                        help="frames sent and unanswered at most (the server's default limit)")
     parser.add_argument("--attempts", type=int, default=4,
                         help="sends per frame on RESOURCE_EXHAUSTED")
     parser.add_argument("--end", action="store_true", help="end the session afterwards")

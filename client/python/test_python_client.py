@@ -4,7 +4,8 @@
 ServerBinaryTest runs build/bin/mambabev-server (or $MAMBABEV_SERVER_BINARY) as a subprocess on an
 ephemeral port and streams scenes to it; SecureServerBinaryTest runs it with TLS (certificates
 made by openssl) and bearer tokens; RetryPolicyTest runs an in-process Python server of the
-same service that refuses frames and streams, to check the client's RESOURCE_EXHAUSTED handling.
+same service that refuses frames and streams, to check the client's RESOURCE_EXHAUSTED handling,
+and StreamWindowTest one that holds its answers, to check the client's window of frames in flight.
 The stubs are generated from $MAMBABEV_PROTO_DIR (default: the repository's proto/).
 
 Exit status 77 (CTest's SKIP_RETURN_CODE) when Debian's python3-grpcio, python3-grpc-tools or
@@ -365,21 +366,96 @@ class FakeService(pb2_grpc.MambaBEVServicer):
             yield result
 
 
+class WindowProbeService(pb2_grpc.MambaBEVServicer):
+    """StreamScene reading frames as fast as they come and holding its answers until `hold`
+    frames are unanswered (or the scene's `frames` have all been read), then answering the
+    oldest after a pause in which a client sending beyond its window would be read further.
+    `max_unanswered` is the most frames read and not yet answered, seen each time a frame was
+    read."""
+
+    def __init__(self, hold, frames):
+        self.hold = hold
+        self.frames = frames
+        self.max_unanswered = 0
+        self._received = []  # timestamp_us of each frame read
+        self._answered = 0  # results yielded (counted before the yield)
+        self._reads_done = False
+        self._changed = threading.Condition()
+
+    def _read(self, request_iterator):
+        for frame in request_iterator:
+            with self._changed:
+                self._received.append(frame.timestamp_us)
+                self.max_unanswered = max(self.max_unanswered,
+                                          len(self._received) - self._answered)
+                self._changed.notify_all()
+        with self._changed:
+            self._reads_done = True
+            self._changed.notify_all()
+
+    def StreamScene(self, request_iterator, context):
+        reader = threading.Thread(target=self._read, args=(request_iterator,), daemon=True)
+        reader.start()
+        while True:
+            with self._changed:
+                self._changed.wait_for(lambda: self._reads_done
+                                       or len(self._received) == self.frames
+                                       or len(self._received) - self._answered >= self.hold)
+            time.sleep(0.002)
+            with self._changed:
+                if self._answered == len(self._received):
+                    break  # reads done, every frame answered
+                index = self._answered
+                self._answered += 1
+                timestamp_us = self._received[index]
+            yield pb2.FrameResult(session_id="py-window", timestamp_us=timestamp_us,
+                                  frame_index=index, batch_size=1)
+        reader.join()
+
+
+def serve(test, service):
+    """Starts `service` on an in-process server for the duration of `test`; returns a client."""
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
+    pb2_grpc.add_MambaBEVServicer_to_server(service, server)
+    port = server.add_insecure_port("127.0.0.1:0")
+    server.start()
+    test.addCleanup(server.stop, None)
+    client = mambabev_client.MambaBevClient(f"127.0.0.1:{port}")
+    test.addCleanup(client.close)
+    return client
+
+
+def fake_frames(count):
+    model = pb2.ModelInfo(camera_names=["CAM_FRONT"], content_width=8, content_height=4)
+    return mambabev_client.synthetic_scene(model, "", count, encoding="raw")
+
+
+class StreamWindowTest(unittest.TestCase):
+    def check_window(self, expected, **window):
+        """Streams with `window` (the default when empty) to a server holding `expected`."""
+        service = WindowProbeService(hold=expected, frames=12)
+        client = serve(self, service)
+        outcomes = list(client.stream_scene("py-window", fake_frames(12), stream_timeout_s=20.0,
+                                            **window))
+
+        self.assertEqual([o.code for o in outcomes], [OK] * 12)
+        self.assertEqual([o.result.frame_index for o in outcomes], list(range(12)))
+        self.assertEqual(service.max_unanswered, expected)
+
+    def test_default_window_is_the_servers_in_flight_default(self):
+        self.check_window(4)
+
+    def test_window_bounds_the_frames_in_flight(self):
+        self.check_window(2, window=2)
+
+
 class RetryPolicyTest(unittest.TestCase):
     def start(self, service):
-        server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
-        pb2_grpc.add_MambaBEVServicer_to_server(service, server)
-        port = server.add_insecure_port("127.0.0.1:0")
-        server.start()
-        self.addCleanup(server.stop, None)
-        client = mambabev_client.MambaBevClient(f"127.0.0.1:{port}")
-        self.addCleanup(client.close)
-        return client
+        return serve(self, service)
 
     @staticmethod
     def frames(count):
-        model = pb2.ModelInfo(camera_names=["CAM_FRONT"], content_width=8, content_height=4)
-        return mambabev_client.synthetic_scene(model, "", count, encoding="raw")
+        return fake_frames(count)
 
     def test_refused_frames_are_resent_after_the_hint(self):
         service = FakeService(refuse_frames=2, retry_delay_ms=30)

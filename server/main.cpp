@@ -16,6 +16,7 @@
 #include <thread>
 
 #include <pthread.h>
+#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -33,6 +34,8 @@
 #include "server/metrics/prometheus_metrics.h"
 
 ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC address, HOST:PORT (port 0: any free port)");
+ABSL_FLAG(std::string, server_id, "",
+          "names this replica in every result (FrameResult.server_id); empty: the host name");
 ABSL_FLAG(std::string, model, "",
           "trained model directory (config.json, model.safetensors); without --model, --preset, "
           "--config and --weights: the built-in trained model");
@@ -102,6 +105,14 @@ ABSL_FLAG(double, max_session_fps, 50.0,
 namespace mambabev::server {
 namespace {
 
+// --server_id, or the host name when it is empty.
+std::string ServerIdFromFlag() {
+  const std::string flag = absl::GetFlag(FLAGS_server_id);
+  if (!flag.empty()) return flag;
+  char host[256] = {};
+  return gethostname(host, sizeof(host) - 1) == 0 ? std::string(host) : std::string("unknown");
+}
+
 absl::StatusOr<ServerOptions> OptionsFromFlags() {
   ServerOptions o;
   o.listen_address = absl::GetFlag(FLAGS_listen);
@@ -125,6 +136,7 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   o.batcher.max_queued_frames = absl::GetFlag(FLAGS_max_queued_frames);
   o.batcher.max_queued_frames_per_session = absl::GetFlag(FLAGS_max_queued_frames_per_session);
   o.batcher.preprocess_threads = absl::GetFlag(FLAGS_preprocess_threads);
+  o.batcher.server_id = ServerIdFromFlag();
   o.sessions.max_sessions = absl::GetFlag(FLAGS_max_sessions);
   o.sessions.max_state_bytes = absl::GetFlag(FLAGS_max_state_bytes);
   o.sessions.quotas.defaults.max_sessions = absl::GetFlag(FLAGS_max_sessions_per_tenant);
@@ -301,7 +313,8 @@ int Run() {
   const std::string metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
   if (!metrics_listen.empty()) {
     absl::StatusOr<std::unique_ptr<MetricsHttpServer>> endpoint =
-        MetricsHttpServer::Serve(metrics_listen, metrics.registry());
+        MetricsHttpServer::Serve(metrics_listen, metrics.registry(),
+                                 [&metrics] { return metrics.serving(); });
     if (!endpoint.ok()) {
       std::fprintf(stderr, "mambabev-server: %s\n", endpoint.status().ToString().c_str());
       return 1;

@@ -35,6 +35,13 @@ foreach(test mambabev_e2e_server_binary_test mambabev_e2e_prometheus_scrape_test
                              MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                              MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endforeach()
+# Three binary replicas behind HAProxy (Debian's haproxy) running deploy/haproxy/haproxy.cfg.
+mambabev_add_e2e_test(mambabev_e2e_replica_set_test replica_set_test.cpp)
+add_dependencies(mambabev_e2e_replica_set_test mambabev-server)
+target_compile_definitions(mambabev_e2e_replica_set_test PRIVATE
+                           MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
+                           MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+set_tests_properties(mambabev_e2e_replica_set_test PROPERTIES TIMEOUT 240)
 # The Python client (client/python/) against the server binary: stubs generated from proto/ at run
 # time with Debian's grpc_tools. Exit status 77 (skipped) without the Python gRPC packages.
 add_test(NAME mambabev_e2e_python_client

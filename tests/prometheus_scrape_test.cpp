@@ -32,6 +32,7 @@
 #include "absl/time/clock.h"
 #include "client/scene_stream.h"
 #include "tests/server_process.h"
+#include "tests/shell.h"
 #include "tests/test_server.h"
 
 namespace mambabev {
@@ -39,35 +40,9 @@ namespace {
 
 constexpr int kFrames = 6;
 
-// stdout of a shell command, and its exit status.
-std::string Shell(const std::string& command, int* status = nullptr) {
-  std::string out;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return out;
-  char buffer[4096];
-  size_t n = 0;
-  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) out.append(buffer, n);
-  const int rc = pclose(pipe);
-  if (status != nullptr) *status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  return out;
-}
-
-std::string HttpGet(const std::string& url) {
-  return Shell("curl -s --max-time 5 '" + url + "'");
-}
-
-// A TCP port that was free a moment ago (Prometheus cannot report a port it picked itself).
-int FreePort() {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address{};
-  address.sin_family = AF_INET;
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  bind(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address));
-  socklen_t length = sizeof(address);
-  getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length);
-  close(fd);
-  return ntohs(address.sin_port);
-}
+using testing::FreePort;
+using testing::HttpGet;
+using testing::Shell;
 
 class PrometheusProcess {
  public:

@@ -316,6 +316,7 @@ void Batcher::RunBatch(Batch batch) {
           AttachPlans(out.plan, f.request, clock, r);
           r.used_history = steps[runnable[k]].use_history;
           r.batch_size = static_cast<int>(samples.size());
+          r.server_id = options_.server_id;
           frame_results.push_back(std::move(r));
         }
       } catch (const std::exception& e) {

@@ -53,6 +53,7 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <string>
 #include <thread>
 #include <unordered_map>
 #include <vector>
@@ -91,6 +92,9 @@ struct BatcherOptions {
   int preprocess_threads = 2;
   // Model calls failing in a row that break the worker (see Health). Must be positive.
   int max_consecutive_failures = 3;
+  // Names this server in every result (FrameResult::server_id), so that a client behind a
+  // proxy can tell which replica served it.
+  std::string server_id;
 };
 
 // The answer to a frame whose call was cancelled before the frame ran (CANCELLED).

@@ -491,7 +491,9 @@ TEST_F(BatcherTest, DecodedComesBeforeDoneAndARefusedImageIsRetractedAtOnce) {
 }
 
 TEST_F(BatcherTest, ResultsCarryDetectionsAttributesGlobalBoxesAndTimings) {
-  Make(Options(2, 0));
+  BatcherOptions options = Options(2, 0);
+  options.server_id = "replica-7";
+  Make(options);
   FrameRequest f = TestFrame("s", 1, true);
   f.ego_pose.translation = {100.0, 50.0, 0.0};
   f.ego_pose.rotation = {std::sqrt(0.5), 0.0, 0.0, std::sqrt(0.5)};  // yaw +90 degrees
@@ -502,6 +504,7 @@ TEST_F(BatcherTest, ResultsCarryDetectionsAttributesGlobalBoxesAndTimings) {
   ASSERT_TRUE(Submit(g).ok());
   log_.WaitFor(2);
   const FrameResult r = log_.entries()[0].result.value();
+  EXPECT_EQ(r.server_id, "replica-7");
   ASSERT_EQ(r.detections.size(), 2u);
   const Detection& car = r.detections[0];
   EXPECT_EQ(car.class_name, "car");

@@ -107,6 +107,7 @@ struct FrameResult {
   std::vector<Detection> detections;  // descending score
   bool used_history = false;  // the previous BEV map was fused into this frame
   int batch_size = 0;         // frames in the batch this one ran in
+  std::string server_id;      // the server that ran it (BatcherOptions::server_id)
   StageTimings timings;
   std::optional<PlannedTrajectory> plan;   // when options.want_plan: for the frame's command
   std::vector<PlannedTrajectory> all_plans;  // when want_all_plans: every command, in enum order

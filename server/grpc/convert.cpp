@@ -190,6 +190,7 @@ void ResultToProto(const FrameResult& result, v1::FrameResult* out) {
   out->mutable_status()->set_code(0);
   out->set_used_history(result.used_history);
   out->set_batch_size(result.batch_size);
+  out->set_server_id(result.server_id);
   v1::StageTimings* timings = out->mutable_timings();
   timings->set_queue_us(result.timings.queue_us);
   timings->set_preprocess_us(result.timings.preprocess_us);

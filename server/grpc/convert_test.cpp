@@ -181,6 +181,7 @@ FrameResult MakeResult() {
   result.timestamp_us = 2'000'000;
   result.used_history = true;
   result.batch_size = 4;
+  result.server_id = "replica-2";
   result.timings = {10, 20, 30, 70};
   Detection car;
   car.label = 0;
@@ -207,6 +208,7 @@ TEST(ResultToProtoTest, ConvertsEveryField) {
   EXPECT_EQ(out.status().code(), 0);
   EXPECT_TRUE(out.used_history());
   EXPECT_EQ(out.batch_size(), 4);
+  EXPECT_EQ(out.server_id(), "replica-2");
   EXPECT_EQ(out.timings().queue_us(), 10);
   EXPECT_EQ(out.timings().preprocess_us(), 20);
   EXPECT_EQ(out.timings().inference_us(), 30);

@@ -1,0 +1,274 @@
+// Three build/bin/mambabev-server replicas behind a real HAProxy (Debian's haproxy 2.6) running
+// deploy/haproxy/haproxy.cfg as shipped: its routing (a consistent hash of x-session-id), health
+// checks (/ready) and timeouts; only its addresses are rewritten for loopback. Eight sessions
+// go through it with the C++ client library (a stream, then unary Detect calls: separate calls
+// that only the hash keeps together) and one streams with the Python client; the replicas'
+// own /metrics then show that each session's frames all ran on one replica, and that the
+// sessions spread over more than one.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
+#include "absl/time/clock.h"
+#include "client/scene_stream.h"
+#include "tests/server_process.h"
+#include "tests/shell.h"
+#include "tests/test_server.h"
+
+namespace mambabev {
+namespace {
+
+using testing::FreePort;
+using testing::HttpGet;
+using testing::Shell;
+
+constexpr int kReplicas = 3;
+constexpr int kSessions = 8;
+constexpr int kFrames = 5;
+
+struct Replica {
+  std::string id;
+  int grpc_port = 0;
+  int metrics_port = 0;
+};
+
+// deploy/haproxy/haproxy.cfg with its listener on 127.0.0.1:`port`, its DNS server template
+// replaced by one server line per replica with the template's options (health-checked on the
+// replica's own metrics port instead of DNS-resolved), and a stats page on `stats_port` for the
+// test to see the backends' state.
+std::string LoopbackConfig(int port, int stats_port, const std::vector<Replica>& replicas) {
+  std::ifstream shipped(std::string(MAMBABEV_SOURCE_DIR) + "/deploy/haproxy/haproxy.cfg");
+  std::stringstream out;
+  std::string line;
+  bool rewrote_bind = false, rewrote_servers = false;
+  while (std::getline(shipped, line)) {
+    const absl::string_view directive = absl::StripLeadingAsciiWhitespace(line);
+    if (absl::StartsWith(directive, "bind :8080 proto h2")) {
+      out << "    bind 127.0.0.1:" << port << " proto h2\n";
+      rewrote_bind = true;
+    } else if (absl::StartsWith(directive, "server-template ")) {
+      // server-template NAME COUNT ADDRESS options...: keep the options but DNS resolution's.
+      const std::vector<std::string> words = absl::StrSplit(directive, ' ', absl::SkipEmpty());
+      std::string options;
+      for (size_t i = 4; i < words.size(); ++i) {
+        if (words[i] == "resolvers" || words[i] == "init-addr" || words[i] == "port") {
+          ++i;
+          continue;
+        }
+        absl::StrAppend(&options, " ", words[i]);
+      }
+      for (const Replica& r : replicas) {
+        out << "    server " << r.id << " 127.0.0.1:" << r.grpc_port << options << " port "
+            << r.metrics_port << "\n";
+      }
+      rewrote_servers = true;
+    } else {
+      out << line << "\n";
+    }
+  }
+  if (!rewrote_bind || !rewrote_servers) return "";
+  out << "\nfrontend stats\n    bind 127.0.0.1:" << stats_port
+      << "\n    stats enable\n    stats uri /stats\n";
+  return out.str();
+}
+
+class HaproxyProcess {
+ public:
+  // Starts haproxy in the foreground on `config`; false when it exits at once.
+  bool Start(const std::string& config) {
+    char pattern[] = "/tmp/mambabev-haproxy-XXXXXX";
+    if (mkdtemp(pattern) == nullptr) return false;
+    dir_ = pattern;
+    std::ofstream(dir_ + "/haproxy.cfg") << config;
+    const std::string log = dir_ + "/haproxy.log";
+    pid_ = fork();
+    if (pid_ == 0) {
+      freopen(log.c_str(), "w", stdout);
+      freopen(log.c_str(), "a", stderr);
+      execlp("haproxy", "haproxy", "-db", "-f", (dir_ + "/haproxy.cfg").c_str(), nullptr);
+      _exit(127);
+    }
+    absl::SleepFor(absl::Milliseconds(300));
+    return waitpid(pid_, nullptr, WNOHANG) == 0;
+  }
+  ~HaproxyProcess() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+    if (!dir_.empty()) Shell("rm -rf " + dir_);
+  }
+  std::string log() const { return Shell("cat " + dir_ + "/haproxy.log"); }
+
+ private:
+  pid_t pid_ = 0;
+  std::string dir_;
+};
+
+// The backends HAProxy's stats page shows UP.
+int BackendsUp(int stats_port) {
+  const std::string csv = HttpGet(absl::StrCat("http://127.0.0.1:", stats_port, "/stats;csv"));
+  int up = 0;
+  for (absl::string_view row : absl::StrSplit(csv, '\n')) {
+    const std::vector<std::string> fields = absl::StrSplit(row, ',');
+    // pxname, svname, ... field 17 is the status.
+    if (fields.size() > 17 && fields[0] == "mambabev" && fields[1] != "BACKEND" &&
+        fields[17] == "UP") {
+      ++up;
+    }
+  }
+  return up;
+}
+
+// The value of the sample `series` (name and labels exactly as exported) in a replica's /metrics.
+double Sample(const Replica& r, const std::string& series) {
+  const std::string text = HttpGet(absl::StrCat("http://127.0.0.1:", r.metrics_port, "/metrics"));
+  for (absl::string_view line : absl::StrSplit(text, '\n')) {
+    if (absl::StartsWith(line, series + " ")) {
+      return std::stod(std::string(line.substr(series.size() + 1)));
+    }
+  }
+  return 0.0;
+}
+
+// What one C++ session saw through the proxy.
+struct SessionOutcome {
+  int ok = 0;
+  int with_history = 0;
+  std::set<std::string> server_ids;
+  absl::Status finish;
+};
+
+// A session's first kStreamedFrames frames on one StreamScene call, the rest as Detect calls:
+// each call is routed on its own, so only the x-session-id hash keeps them on one replica.
+constexpr int kStreamedFrames = 2;
+
+SessionOutcome SendThroughProxy(int proxy_port, const v1::ModelInfo& info,
+                                const std::string& session) {
+  SessionOutcome outcome;
+  auto count = [&outcome](const v1::FrameResult& r) {
+    ++outcome.ok;
+    outcome.with_history += r.used_history() ? 1 : 0;
+    outcome.server_ids.insert(r.server_id());
+  };
+  std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(proxy_port);
+  client::SceneStream stream(client.get(), session);
+  for (int i = 0; i < kStreamedFrames; ++i) {
+    stream.Send(testing::SceneFrame(info, session, i, i == 0));
+  }
+  stream.CloseSend();
+  v1::FrameResult r;
+  while (stream.Read(&r)) {
+    if (r.status().code() == 0) count(r);
+  }
+  outcome.finish = stream.Finish();
+  for (int i = kStreamedFrames; i < kFrames && outcome.finish.ok(); ++i) {
+    const absl::StatusOr<v1::FrameResult> detected =
+        client->Detect(testing::SceneFrame(info, session, i, false));
+    if (!detected.ok()) {
+      outcome.finish = detected.status();
+      break;
+    }
+    count(*detected);
+  }
+  return outcome;
+}
+
+TEST(ReplicaSetTest, ASessionStaysOnOneReplicaThroughHaproxyAndSessionsSpread) {
+  std::vector<std::unique_ptr<testing::ServerProcess>> processes;
+  std::vector<Replica> replicas;
+  for (int i = 0; i < kReplicas; ++i) {
+    auto process = std::make_unique<testing::ServerProcess>();
+    Replica r;
+    r.id = absl::StrCat("replica", i);
+    r.grpc_port = process->Start({"--metrics_listen=127.0.0.1:0", "--preset=small", "--threads=1",
+                                  "--preprocess_threads=1", "--max_session_fps=0",
+                                  "--server_id=" + r.id});
+    ASSERT_GT(r.grpc_port, 0) << process->log();
+    r.metrics_port = process->metrics_port();
+    ASSERT_GT(r.metrics_port, 0) << process->log();
+    replicas.push_back(r);
+    processes.push_back(std::move(process));
+  }
+  const int proxy_port = FreePort();
+  const int stats_port = FreePort();
+  const std::string config = LoopbackConfig(proxy_port, stats_port, replicas);
+  ASSERT_FALSE(config.empty()) << "deploy/haproxy/haproxy.cfg lost its bind or server-template line";
+  HaproxyProcess haproxy;
+  ASSERT_TRUE(haproxy.Start(config)) << haproxy.log();
+  // Each replica turns SERVING once its model is loaded; HAProxy's /ready checks then put it in.
+  const absl::Time deadline = absl::Now() + absl::Seconds(90);
+  while (BackendsUp(stats_port) < kReplicas && absl::Now() < deadline) {
+    absl::SleepFor(absl::Milliseconds(200));
+  }
+  ASSERT_EQ(BackendsUp(stats_port), kReplicas) << haproxy.log();
+
+  std::unique_ptr<client::MambaBevClient> probe = testing::ConnectTo(proxy_port);
+  const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
+  ASSERT_TRUE(info.ok()) << info.status() << "\n" << haproxy.log();
+
+  std::vector<SessionOutcome> outcomes(kSessions);
+  std::vector<std::thread> streams;
+  for (int s = 0; s < kSessions; ++s) {
+    streams.emplace_back([&, s] {
+      outcomes[s] = SendThroughProxy(proxy_port, *info, absl::StrCat("scene-", s));
+    });
+  }
+  int python_status = -1;
+  const std::string python = Shell(
+      absl::StrCat("/usr/bin/python3 ", MAMBABEV_SOURCE_DIR, "/client/python/mambabev_client.py",
+                   " --server=127.0.0.1:", proxy_port, " --session=python-scene --frames=", kFrames,
+                   " --proto_dir=", MAMBABEV_SOURCE_DIR, "/proto 2>&1"),
+      &python_status);
+  for (std::thread& t : streams) t.join();
+  EXPECT_EQ(python_status, 0) << python;
+
+  // The clients' view: every frame answered OK by one replica, with history after the first.
+  std::map<std::string, int> sessions_on;  // replica id -> C++ sessions it served
+  for (int s = 0; s < kSessions; ++s) {
+    const SessionOutcome& o = outcomes[s];
+    EXPECT_TRUE(o.finish.ok()) << "scene-" << s << ": " << o.finish;
+    EXPECT_EQ(o.ok, kFrames) << "scene-" << s;
+    EXPECT_EQ(o.with_history, kFrames - 1) << "scene-" << s;
+    ASSERT_EQ(o.server_ids.size(), 1u) << "scene-" << s << " ran on several replicas";
+    ++sessions_on[*o.server_ids.begin()];
+  }
+  EXPECT_GT(sessions_on.size(), 1u) << "every session hashed to one replica";
+
+  // The replicas' own view. A frame of a session that reached a replica which did not start it
+  // would be refused FAILED_PRECONDITION and restart the session there (one more start).
+  double started = 0, refused = 0, frames = 0;
+  int python_replicas = 0;
+  for (const Replica& r : replicas) {
+    const double ok = Sample(r, "mambabev_frames_total{code=\"OK\"}");
+    started += Sample(r, "mambabev_sessions_started_total");
+    refused += Sample(r, "mambabev_frames_total{code=\"FAILED_PRECONDITION\"}");
+    frames += ok;
+    // What this replica ran beyond its C++ sessions' frames is the Python session's, whole.
+    const double beyond = ok - kFrames * sessions_on[r.id];
+    EXPECT_TRUE(beyond == 0 || beyond == kFrames) << r.id << " ran " << ok << " frames";
+    python_replicas += beyond == kFrames ? 1 : 0;
+  }
+  EXPECT_EQ(started, kSessions + 1);
+  EXPECT_EQ(refused, 0);
+  EXPECT_EQ(frames, (kSessions + 1) * kFrames);
+  EXPECT_EQ(python_replicas, 1);
+}
+
+}  // namespace
+}  // namespace mambabev

@@ -6,6 +6,7 @@
 #                           healthy replica)
 #   yamllint (strict)       every YAML file under deploy/, with deploy/.yamllint
 #   json.tool               grafana/mambabev-dashboard.json
+#   haproxy -c              haproxy/haproxy.cfg (tests/replica_set_test.cpp runs it)
 #   check_manifests.py      the structural properties of the Kubernetes, Envoy, Prometheus and
 #                           adapter configs (probes, drain timing, non-root, GPU request, session
 #                           hashing, autoscaling metric, metric names, each Deployment's session
@@ -25,6 +26,7 @@ step() { echo; echo "== $*"; }
 
 command -v promtool >/dev/null 2>&1 || fail "promtool not found (Debian package prometheus)"
 command -v yamllint >/dev/null 2>&1 || fail "yamllint not found (Debian package yamllint)"
+command -v haproxy >/dev/null 2>&1 || fail "haproxy not found (Debian package haproxy)"
 [ -x "$python" ] || fail "$python not found"
 "$python" -c 'import yaml' 2>/dev/null || fail "$python cannot import yaml (package python3-yaml)"
 
@@ -77,6 +79,9 @@ printf '  %s\n' "${yaml_files[@]#"$here"/}"
 step "JSON: grafana/mambabev-dashboard.json"
 "$python" -m json.tool "$here/grafana/mambabev-dashboard.json" >/dev/null
 echo "  valid JSON"
+
+step "haproxy -c haproxy/haproxy.cfg"
+haproxy -c -f "$here/haproxy/haproxy.cfg"
 
 step "check_manifests.py"
 "$python" "$here/check_manifests.py" --server "$server" --dashboard-rules "$tmp/dashboard_rules.yml"

@@ -91,7 +91,7 @@ void BenchScan(const BenchContext& ctx, int64_t length, const Mamba2Config& c) {
     return;
   }
   const double fused_ms =
-      MedianMs([&] { fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, c.chunk_size); },
+      MedianMs([&] { fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D); },
                ctx.repeats);
   PrintScanRecord(ctx, length, seq_ms, {"fused", fused_ms, MaxAbsDiff(fused, seq)});
   PrintPathsRecord("mamba2_scan_paths", length, c, fused_ms, chunked_ms, "chunked_max_abs_diff",
@@ -106,7 +106,7 @@ void BenchScanTraining(const BenchContext& ctx, int64_t length, const Mamba2Conf
   auto step = [&](bool fused) {
     std::vector<torch::Tensor> t = {base.x, base.dt, base.A, base.Bm, base.Cm, base.D};
     for (torch::Tensor& leaf : t) leaf = leaf.clone().requires_grad_(true);
-    const torch::Tensor y = fused ? SsdScanFused(t[0], t[1], t[2], t[3], t[4], t[5], c.chunk_size)
+    const torch::Tensor y = fused ? SsdScanFused(t[0], t[1], t[2], t[3], t[4], t[5])
                                   : SsdScanChunked(t[0], t[1], t[2], t[3], t[4], t[5], c.chunk_size);
     (y * weight).sum().backward();
     return t[0].grad();

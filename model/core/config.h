@@ -24,9 +24,11 @@ class ConfigError : public std::invalid_argument {
 enum class FusionBlock { kConv, kConcat };
 // How decoder object queries interact with each other before cross-attention.
 enum class QueryInteraction { kMamba, kSelfAttention };
-// Which Mamba2 scan implementation runs. kSequential is the reference recurrence; under autograd
-// kSequential and kChunked run the chunked scan, kFused the fused scan and its backward.
-enum class ScanPath { kSequential, kChunked, kFused };
+// Which Mamba2 scan implementation runs (ResolveScanKernel, model/mamba2/mamba2.h). kSequential is
+// the reference recurrence (under autograd the chunked scan runs instead), kChunked the chunked
+// SSD on any device, kFused the fused CPU kernel and its backward (refused on any other device),
+// kAuto the fused kernel on a CPU and the chunked scan elsewhere.
+enum class ScanPath { kSequential, kChunked, kFused, kAuto };
 
 struct Mamba2Config {
   int64_t d_state = 128;
@@ -35,7 +37,7 @@ struct Mamba2Config {
   int64_t headdim = 64;
   int64_t ngroups = 1;
   int64_t chunk_size = 256;
-  ScanPath scan = ScanPath::kFused;
+  ScanPath scan = ScanPath::kAuto;
 };
 
 struct ModelConfig {

@@ -96,7 +96,8 @@ const EnumNames<QueryInteraction>& NamesOf(QueryInteraction) {
 const EnumNames<ScanPath>& NamesOf(ScanPath) {
   static const EnumNames<ScanPath> kNames = {{ScanPath::kSequential, "sequential"},
                                              {ScanPath::kChunked, "chunked"},
-                                             {ScanPath::kFused, "fused"}};
+                                             {ScanPath::kFused, "fused"},
+                                             {ScanPath::kAuto, "auto"}};
   return kNames;
 }
 

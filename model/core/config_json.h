@@ -5,8 +5,8 @@
 //
 // Every ModelConfig field is accepted under its C++ name; nested Mamba2Config fields under
 // "mamba". Enums are strings: fusion "conv" | "concat", query_interaction "mamba" |
-// "self_attention", mamba.scan "sequential" | "chunked" | "fused". Integer fields need JSON
-// integers; float fields accept any number; fixed-size arrays need exactly their length.
+// "self_attention", mamba.scan "sequential" | "chunked" | "fused" | "auto". Integer fields need
+// JSON integers; float fields accept any number; fixed-size arrays need exactly their length.
 // Without "preset" the base is the default ModelConfig (the tiny preset).
 //
 // Errors throw ConfigError whose message starts with the field path (types are named as

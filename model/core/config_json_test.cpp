@@ -245,7 +245,7 @@ TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"fusion": "conv3"})"),
             "fusion: expected one of {conv, concat}, got \"conv3\"");
   EXPECT_EQ(ErrorOf(R"({"mamba": {"scan": 2}})"),
-            "mamba.scan: expected one of {sequential, chunked, fused}, got integer");
+            "mamba.scan: expected one of {sequential, chunked, fused, auto}, got integer");
   EXPECT_EQ(ErrorOf(R"({"mamba": []})"), "mamba: expected object, got array");
   EXPECT_EQ(ErrorOf(R"({"dropout": 1e39})"),
             "dropout: expected a number within float range, got 1e+39");

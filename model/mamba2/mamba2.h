@@ -30,14 +30,24 @@ torch::Tensor SsdScanChunked(const torch::Tensor& x, const torch::Tensor& dt,
 // Fused CPU recurrence: one pass per (batch, head), state kept in cache, parallel over
 // batch x heads. Differentiable: when autograd needs the result, a hand-written backward (a
 // reverse pass of the same kind, recomputing the states from checkpoints) gives the gradients.
-// Falls back to SsdScanChunked for CUDA tensors. chunk_size is used only by that fallback.
+// CPU tensors only: inputs on another device throw c10::Error naming it.
 torch::Tensor SsdScanFused(const torch::Tensor& x, const torch::Tensor& dt,
                            const torch::Tensor& A, const torch::Tensor& Bm,
-                           const torch::Tensor& Cm, const torch::Tensor& D, int64_t chunk_size);
+                           const torch::Tensor& Cm, const torch::Tensor& D);
 
-// Dispatches on path; while grad mode is on and any input requires grad, kSequential and
-// kChunked both take the chunked path (the sequential reference is too slow to train through)
-// and kFused keeps the fused scan with its backward.
+// The implementations a ScanPath (model/core/config.h) chooses from.
+enum class ScanKernel { kSequential, kChunked, kFused };
+
+// The kernel `path` runs on `device`, `differentiable` when autograd records the scan:
+//   kSequential  the sequential reference; the chunked scan when differentiable (the reference
+//                is too slow to train through)
+//   kChunked     the chunked scan
+//   kFused       the fused scan (its own backward when differentiable); on a device other than
+//                the CPU, throws ConfigError ("mamba.scan: \"fused\" is a CPU kernel ...")
+//   kAuto        the fused scan on the CPU, the chunked scan on any other device
+ScanKernel ResolveScanKernel(ScanPath path, c10::DeviceType device, bool differentiable);
+
+// Runs ResolveScanKernel(path, x's device, grad mode on and any input requiring grad).
 torch::Tensor SsdScan(ScanPath path, const torch::Tensor& x, const torch::Tensor& dt,
                       const torch::Tensor& A, const torch::Tensor& Bm, const torch::Tensor& Cm,
                       const torch::Tensor& D, int64_t chunk_size);

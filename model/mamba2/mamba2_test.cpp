@@ -41,7 +41,7 @@ TEST_P(ScanPathTest, FusedAndChunkedMatchSequential) {
   const torch::Tensor ref = SsdScanSequential(in.x, in.dt, in.A, in.Bm, in.Cm, in.D);
   ASSERT_EQ(ref.sizes(), in.x.sizes());
   const torch::Tensor chunked = SsdScanChunked(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, 64);
-  const torch::Tensor fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D, 64);
+  const torch::Tensor fused = SsdScanFused(in.x, in.dt, in.A, in.Bm, in.Cm, in.D);
   EXPECT_LT(MaxRelDiff(chunked, ref), 1e-4) << "L=" << length << " G=" << groups;
   EXPECT_LT(MaxRelDiff(fused, ref), 1e-5) << "L=" << length << " G=" << groups;
 }
@@ -63,7 +63,7 @@ TEST(SsdScanTest, SequentialFollowsTheRecurrenceByHand) {
   const torch::Tensor y = SsdScanSequential(x, dt, A, Bm, Cm, D).flatten();
   EXPECT_NEAR(y[0].item<float>(), s1 * 2.0f + 0.5f, 1e-6);
   EXPECT_NEAR(y[1].item<float>(), s2 * 4.0f + 1.0f, 1e-6);
-  for (const torch::Tensor& fast : {SsdScanFused(x, dt, A, Bm, Cm, D, 1).flatten(),
+  for (const torch::Tensor& fast : {SsdScanFused(x, dt, A, Bm, Cm, D).flatten(),
                                     SsdScanChunked(x, dt, A, Bm, Cm, D, 1).flatten()}) {
     EXPECT_NEAR(fast[0].item<float>(), y[0].item<float>(), 1e-6);
     EXPECT_NEAR(fast[1].item<float>(), y[1].item<float>(), 1e-6);
@@ -90,7 +90,7 @@ void ExpectGradientsMatchSequential(int64_t length, int64_t groups, bool fused, 
   const torch::Tensor weight = torch::randn({2, length, 4, 8});
   const auto ref = ScanGradients(base, weight, [](auto... t) { return SsdScanSequential(t...); });
   const auto got = ScanGradients(base, weight, [fused](auto... t) {
-    return fused ? SsdScanFused(t..., 16) : SsdScanChunked(t..., 16);
+    return fused ? SsdScanFused(t...) : SsdScanChunked(t..., 16);
   });
   const char* names[] = {"x", "dt", "A", "Bm", "Cm", "D"};
   for (size_t i = 0; i < ref.size(); ++i) {
@@ -118,12 +118,12 @@ TEST(SsdScanTest, FusedConvertsDtypeAndKeepsItsGradientsDtype) {
   const ScanInputs in = RandomScanInputs(1, 20, 2, 8, 1, 8);
   const torch::Tensor ref = SsdScanSequential(in.x, in.dt, in.A, in.Bm, in.Cm, in.D);
   const torch::Tensor y64 =
-      SsdScanFused(in.x.to(torch::kDouble), in.dt, in.A, in.Bm, in.Cm, in.D, 8);
+      SsdScanFused(in.x.to(torch::kDouble), in.dt, in.A, in.Bm, in.Cm, in.D);
   EXPECT_EQ(y64.scalar_type(), torch::kDouble);
   EXPECT_LT(MaxRelDiff(y64.to(torch::kFloat), ref), 1e-5);
 
   const torch::Tensor x = in.x.to(torch::kDouble).requires_grad_(true);
-  const torch::Tensor y = SsdScanFused(x, in.dt, in.A, in.Bm, in.Cm, in.D, 8);
+  const torch::Tensor y = SsdScanFused(x, in.dt, in.A, in.Bm, in.Cm, in.D);
   ASSERT_TRUE(y.requires_grad());
   EXPECT_LT(MaxRelDiff(y.detach().to(torch::kFloat), ref), 1e-5);
   y.sum().backward();
@@ -155,17 +155,51 @@ TEST(SsdScanTest, BFloat16InputsAccumulateTheStateInFloat32) {
   const std::pair<const char*, torch::Tensor> scans[] = {
       {"sequential", SsdScanSequential(x, dt, A, Bm, Cm, D)},
       {"chunked", SsdScanChunked(x, dt, A, Bm, Cm, D, 16)},
-      {"fused", SsdScanFused(x, dt, A, Bm, Cm, D, 16)}};
+      {"fused", SsdScanFused(x, dt, A, Bm, Cm, D)}};
   for (const auto& [name, y] : scans) {
     EXPECT_EQ(y.scalar_type(), torch::kBFloat16) << name;
     EXPECT_LT(MaxRelDiff(f32(y), ref), 1.0 / 256) << name;
   }
 }
 
+// The device decision needs no GPU: "auto" runs the fused kernel on the CPU and the chunked scan
+// on CUDA; "fused" is refused off the CPU (and the kernel itself refuses other devices' tensors);
+// the sequential reference trains through the chunked scan.
+TEST(SsdScanTest, EachScanPathResolvesToAKernelForTheDevice) {
+  constexpr c10::DeviceType kCpu = c10::DeviceType::CPU, kCuda = c10::DeviceType::CUDA;
+  for (bool differentiable : {false, true}) {
+    EXPECT_EQ(ResolveScanKernel(ScanPath::kAuto, kCpu, differentiable), ScanKernel::kFused);
+    EXPECT_EQ(ResolveScanKernel(ScanPath::kAuto, kCuda, differentiable), ScanKernel::kChunked);
+    EXPECT_EQ(ResolveScanKernel(ScanPath::kFused, kCpu, differentiable), ScanKernel::kFused);
+    EXPECT_EQ(ResolveScanKernel(ScanPath::kChunked, kCpu, differentiable), ScanKernel::kChunked);
+    EXPECT_EQ(ResolveScanKernel(ScanPath::kChunked, kCuda, differentiable), ScanKernel::kChunked);
+  }
+  EXPECT_EQ(ResolveScanKernel(ScanPath::kSequential, kCuda, false), ScanKernel::kSequential);
+  EXPECT_EQ(ResolveScanKernel(ScanPath::kSequential, kCpu, true), ScanKernel::kChunked);
+  try {
+    ResolveScanKernel(ScanPath::kFused, kCuda, false);
+    FAIL() << "fused resolved on CUDA";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "mamba.scan: \"fused\" is a CPU kernel and cannot run on cuda; \"auto\" runs it on a "
+              "CPU and the chunked scan elsewhere");
+  }
+  const ScanInputs in = RandomScanInputs(1, 5, 2, 4, 1, 4);
+  const auto meta = [](const torch::Tensor& t) { return t.to(torch::kMeta); };
+  try {
+    SsdScanFused(meta(in.x), meta(in.dt), meta(in.A), meta(in.Bm), meta(in.Cm), meta(in.D));
+    FAIL() << "the fused kernel took tensors on the meta device";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("the fused scan is a CPU kernel; the inputs are on meta"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(SsdScanTest, RejectsMisshapenInputsNamingThem) {
   const ScanInputs in = RandomScanInputs(1, 5, 4, 8, 2, 8);
   try {
-    SsdScanFused(in.x, in.dt.narrow(1, 0, 4), in.A, in.Bm, in.Cm, in.D, 8);
+    SsdScanFused(in.x, in.dt.narrow(1, 0, 4), in.A, in.Bm, in.Cm, in.D);
     FAIL() << "expected an error for dt";
   } catch (const c10::Error& e) {
     EXPECT_NE(std::string(e.what()).find("dt must be [B, L, H] = [1, 5, 4]"), std::string::npos)
@@ -265,7 +299,7 @@ TEST(Mamba2Test, ScanPathsAgreeOnTheWholeBlock) {
   const torch::Tensor x = torch::randn({2, 21, 256});
   const torch::Tensor ref = block(x);
   ASSERT_EQ(ref.sizes(), x.sizes());
-  for (ScanPath path : {ScanPath::kChunked, ScanPath::kFused}) {
+  for (ScanPath path : {ScanPath::kChunked, ScanPath::kFused, ScanPath::kAuto}) {
     Mamba2 other(256, SmallChunks(path));
     for (const auto& p : block->named_parameters())
       other->named_parameters()[p.key()].copy_(p.value());

@@ -1,6 +1,7 @@
 // The reference and chunked (SSD matrix form) scans, and the dispatch. The fused CPU kernel is in
 // ssd_scan_fused.cpp.
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "model/mamba2/mamba2.h"
@@ -144,22 +145,40 @@ torch::Tensor SsdScanChunked(const torch::Tensor& x, const torch::Tensor& dt,
   return (y + skip).to(x.scalar_type());
 }
 
+ScanKernel ResolveScanKernel(ScanPath path, c10::DeviceType device, bool differentiable) {
+  const bool cpu = device == c10::DeviceType::CPU;
+  switch (path) {
+    case ScanPath::kSequential:
+      return differentiable ? ScanKernel::kChunked : ScanKernel::kSequential;
+    case ScanPath::kChunked:
+      return ScanKernel::kChunked;
+    case ScanPath::kFused:
+      if (!cpu) {
+        throw ConfigError(std::string("mamba.scan: \"fused\" is a CPU kernel and cannot run on ") +
+                          c10::DeviceTypeName(device, /*lower_case=*/true) +
+                          "; \"auto\" runs it on a CPU and the chunked scan elsewhere");
+      }
+      return ScanKernel::kFused;
+    case ScanPath::kAuto:
+      return cpu ? ScanKernel::kFused : ScanKernel::kChunked;
+  }
+  throw ConfigError("mamba.scan: unknown ScanPath " + std::to_string(static_cast<int>(path)));
+}
+
 torch::Tensor SsdScan(ScanPath path, const torch::Tensor& x, const torch::Tensor& dt,
                       const torch::Tensor& A, const torch::Tensor& Bm, const torch::Tensor& Cm,
                       const torch::Tensor& D, int64_t chunk_size) {
-  if (path != ScanPath::kFused && torch::GradMode::is_enabled() &&
-      AnyRequiresGrad({&x, &dt, &A, &Bm, &Cm, &D})) {
-    return SsdScanChunked(x, dt, A, Bm, Cm, D, chunk_size);
-  }
-  switch (path) {
-    case ScanPath::kSequential:
+  const bool differentiable =
+      torch::GradMode::is_enabled() && AnyRequiresGrad({&x, &dt, &A, &Bm, &Cm, &D});
+  switch (ResolveScanKernel(path, x.device().type(), differentiable)) {
+    case ScanKernel::kSequential:
       return SsdScanSequential(x, dt, A, Bm, Cm, D);
-    case ScanPath::kChunked:
+    case ScanKernel::kChunked:
       return SsdScanChunked(x, dt, A, Bm, Cm, D, chunk_size);
-    case ScanPath::kFused:
-      return SsdScanFused(x, dt, A, Bm, Cm, D, chunk_size);
+    case ScanKernel::kFused:
+      return SsdScanFused(x, dt, A, Bm, Cm, D);
   }
-  TORCH_CHECK(false, "SsdScan: unknown ScanPath ", static_cast<int>(path));
+  TORCH_CHECK(false, "SsdScan: unknown ScanKernel");
 }
 
 }  // namespace mambabev

@@ -342,10 +342,10 @@ class FusedScanFunction : public torch::autograd::Function<FusedScanFunction> {
 }  // namespace
 
 torch::Tensor SsdScanFused(const torch::Tensor& x, const torch::Tensor& dt, const torch::Tensor& A,
-                           const torch::Tensor& Bm, const torch::Tensor& Cm, const torch::Tensor& D,
-                           int64_t chunk_size) {
+                           const torch::Tensor& Bm, const torch::Tensor& Cm, const torch::Tensor& D) {
   CheckScanInputs("SsdScanFused", x, dt, A, Bm, Cm, D);
-  if (!x.device().is_cpu()) return SsdScanChunked(x, dt, A, Bm, Cm, D, chunk_size);
+  TORCH_CHECK(x.device().is_cpu(), "SsdScanFused: the fused scan is a CPU kernel; the inputs are on ",
+              x.device());
   const bool needs_grad = torch::GradMode::is_enabled() &&
                           (x.requires_grad() || dt.requires_grad() || A.requires_grad() ||
                            Bm.requires_grad() || Cm.requires_grad() || D.requires_grad());

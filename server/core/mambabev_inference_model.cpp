@@ -9,6 +9,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "model/core/dtype_name.h"
+#include "model/mamba2/mamba2.h"
 
 namespace mambabev::server {
 
@@ -73,6 +74,11 @@ absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> MambaBevInferenceModel::
   } catch (const c10::Error&) {
     return absl::InvalidArgumentError(absl::StrCat("device: \"", options.device,
                                                    "\" is not a device name (cpu, cuda, cuda:N)"));
+  }
+  try {
+    ResolveScanKernel(model.config.mamba.scan, device->type(), /*differentiable=*/false);
+  } catch (const ConfigError& e) {
+    return absl::InvalidArgumentError(e.what());
   }
   if (device->is_cuda() && !torch::cuda::is_available()) {
     return absl::UnavailableError(absl::StrCat("device ", options.device, ": CUDA is not available"));

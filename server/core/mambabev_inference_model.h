@@ -40,7 +40,9 @@ torch::Device StateDevice(StateLocation location, torch::Device model_device);
 class MambaBevInferenceModel : public InferenceModel {
  public:
   // Moves `model` to the device and dtype and sets the thread count. INVALID_ARGUMENT for a bad
-  // option, device string or dtype (float16 off CUDA); UNAVAILABLE when the device does not exist.
+  // option, device string or dtype (float16 off CUDA), or a scan the device cannot run
+  // (mamba.scan "fused" off the CPU; checked before the device's presence); UNAVAILABLE when the
+  // device does not exist.
   static absl::StatusOr<std::unique_ptr<MambaBevInferenceModel>> Create(
       LoadedModel model, const MambaBevModelOptions& options);
 

@@ -178,6 +178,26 @@ TEST(MambaBevInferenceModel, ServesInReducedPrecisionAndRefusesWhatCannotRun) {
       << unknown.status();
 }
 
+// The fused scan is a CPU kernel: a model configured for it is refused on CUDA at creation,
+// before the device is even looked for (so this runs without a GPU); "auto" is not.
+TEST(MambaBevInferenceModel, RefusesTheFusedScanOffTheCpu) {
+  ModelLoaderOptions o;
+  o.config_path = TempPath("fused_scan") + ".json";
+  std::ofstream(o.config_path) << R"({"preset": "small", "mamba": {"scan": "fused"}})";
+  absl::StatusOr<LoadedModel> fused = LoadModel(o);
+  std::remove(o.config_path.c_str());
+  ASSERT_TRUE(fused.ok()) << fused.status();
+  const absl::Status refused = MambaBevInferenceModel::Create(*std::move(fused), {1, "cuda"}).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(refused.message(),
+            "mamba.scan: \"fused\" is a CPU kernel and cannot run on cuda; \"auto\" runs it on a "
+            "CPU and the chunked scan elsewhere");
+  o = ModelLoaderOptions{};  // the small preset: "auto"
+  ASSERT_EQ(LoadModel(o)->config.mamba.scan, ScanPath::kAuto);
+  EXPECT_NE(MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cuda"}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 // --state_location: on a GPU "device" keeps the maps where the network ran and "host" keeps them
 // in CPU memory; on the CPU both are CPU memory and serve the same results.
 TEST(MambaBevInferenceModel, StateLocationPlacesTheKeptMapsAndChangesNoResult) {

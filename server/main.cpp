@@ -4,9 +4,10 @@
 // trained model directory, or a preset or JSON config with trained or seeded random weights),
 // turns SERVING, and runs until SIGTERM or SIGINT; then health
 // NOT_SERVING, drain (every accepted frame answered), shut down within --shutdown_grace_ms, exit 0.
+// Every event goes to stderr as one log line (server/core/log.h; docs/operations.md, "Logs").
 #include <chrono>
+#include <cmath>
 #include <csignal>
-#include <cstdio>
 #include <cstdlib>
 #include <future>
 #include <iostream>
@@ -14,6 +15,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <pthread.h>
 #include <unistd.h>
@@ -21,13 +23,15 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_join.h"
 #include "absl/time/clock.h"
 #include "base/command_line.h"
 #include "model/core/allocator.h"
 #include "server/core/mambabev_inference_model.h"
+#include "server/core/log.h"
 #include "server/core/model_loader.h"
+#include "server/core/preprocessor.h"
 #include "server/core/session_store.h"
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
@@ -101,6 +105,11 @@ ABSL_FLAG(bool, warmup, true,
           "run one batch of blank frames before serving (first-frame latency; memory bound)");
 ABSL_FLAG(double, max_session_fps, 50.0,
           "frames per second one session may send (a one-second burst); 0: no limit");
+ABSL_FLAG(int, opencv_threads, 1,
+          "threads of OpenCV's own pool for image resizing (1: each preprocessing thread resizes "
+          "alone; 0: OpenCV's default, one per core)");
+ABSL_FLAG(std::string, log_format, "text", "log lines on stderr: text or json (one object a line)");
+ABSL_FLAG(std::string, log_level, "info", "least level logged: debug, info, warn or error");
 
 namespace mambabev::server {
 namespace {
@@ -147,8 +156,7 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   o.sessions.max_history_gap_us = absl::GetFlag(FLAGS_max_history_gap_us);
   o.sessions.max_history_jump_m = absl::GetFlag(FLAGS_max_history_jump_m);
   if (!StateLocationFromName(absl::GetFlag(FLAGS_state_location)).has_value()) {
-    return absl::InvalidArgumentError(absl::StrCat("--state_location must be device or host; was \"",
-                                                   absl::GetFlag(FLAGS_state_location), "\""));
+    return InvalidFlagValue("state_location", "device or host", absl::GetFlag(FLAGS_state_location));
   }
   const std::string when_full = absl::GetFlag(FLAGS_when_full);
   if (when_full == "evict") {
@@ -156,51 +164,68 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   } else if (when_full == "refuse") {
     o.sessions.when_full = SessionsFullPolicy::kRefuseNew;
   } else {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--when_full must be evict or refuse; was \"", when_full, "\""));
+    return InvalidFlagValue("when_full", "evict or refuse", when_full);
   }
   return o;
 }
 
-long long Mb(int64_t bytes) { return static_cast<long long>(bytes >> 20); }
-
-void PrintSummary(const ServerOptions& o, const MambaBevServer& server) {
+// The start-up summary, once serving: the model, its threads and every limit; and a warning when
+// --max_state_bytes holds fewer sessions than --max_sessions.
+void LogServing(const ServerOptions& o, const MambaBevServer& server, int opencv_threads) {
   const v1::ModelInfo& m = *server.model_info();
   const MemoryBound bound = server.memory_bound();
-  std::fprintf(stderr,
-               "mambabev-server listening on port %d\n"
-               "  model      %s, %d cameras (%s), input %dx%d (content %dx%d), BEV %dx%d x %d, "
-               "on %s in %s\n"
-               "  weights    %s%s\n"
-               "  batching   max_batch_size=%d max_queue_delay_us=%lld max_queued_frames=%d "
-               "per_session=%d preprocess_threads=%d\n"
-               "  sessions   max=%d max_state_bytes=%lld (%lld per session%s) idle_ttl_s=%lld "
-               "when_full=%s\n"
-               "  streams    max_frames_in_flight=%d max_message_bytes=%d reflection=%s "
-               "max_concurrent_streams=%d max_session_fps=%g\n"
-               "  security   tls=%s auth=%s\n"
-               "  memory     bound %lld MB (base %lld + state %lld + frames %lld + transport %lld "
-               "+ results %lld MB)\n",
-               server.port(), m.preset().c_str(), m.num_cameras(),
-               absl::StrJoin(m.camera_names(), ",").c_str(), m.input_width(), m.input_height(),
-               m.content_width(), m.content_height(), m.bev_w(), m.bev_h(), m.embed_dims(),
-               absl::GetFlag(FLAGS_device).c_str(), absl::GetFlag(FLAGS_dtype).c_str(),
-               m.weights_id().c_str(),
-               m.random_weights() ? "  (RANDOM weights: detections are meaningless)" : "",
-               o.batcher.max_batch_size, static_cast<long long>(o.batcher.max_queue_delay_us),
-               o.batcher.max_queued_frames, o.batcher.max_queued_frames_per_session,
-               o.batcher.preprocess_threads, o.sessions.max_sessions,
-               static_cast<long long>(o.sessions.max_state_bytes),
-               static_cast<long long>(m.state_bytes_per_session()),
-               o.sessions.fp16_state ? ", fp16" : "",
-               static_cast<long long>(o.sessions.idle_ttl_us / 1'000'000),
-               absl::GetFlag(FLAGS_when_full).c_str(), o.service.max_frames_in_flight_per_stream,
-               o.max_receive_message_bytes, o.reflection ? "on" : "off",
-               o.service.max_concurrent_streams, o.sessions.max_frames_per_second,
-               o.tls.cert_file.empty() ? "off" : (o.tls.client_ca_file.empty() ? "on" : "mutual"),
-               o.auth_tokens_file.empty() ? "off (tenant from metadata)" : "bearer tokens",
-               Mb(bound.total_bytes()), Mb(bound.base_bytes), Mb(bound.session_state_bytes),
-               Mb(bound.frame_bytes), Mb(bound.transport_bytes), Mb(bound.result_bytes));
+  const int capacity = server.sessions()->capacity();
+  const int64_t per_session = m.state_bytes_per_session();
+  MambaBevModelOptions model_threads;
+  model_threads.intra_op_threads = absl::GetFlag(FLAGS_threads);
+  Log(LogLevel::kInfo, "serving",
+      {{"port", server.port()},
+       {"model", m.preset()},
+       {"weights", m.weights_id()},
+       {"random_weights", m.random_weights()},
+       {"cameras", m.num_cameras()},
+       {"input", absl::StrCat(m.input_width(), "x", m.input_height())},
+       {"content", absl::StrCat(m.content_width(), "x", m.content_height())},
+       {"bev", absl::StrCat(m.bev_w(), "x", m.bev_h(), "x", m.embed_dims())},
+       {"device", absl::GetFlag(FLAGS_device)},
+       {"dtype", absl::GetFlag(FLAGS_dtype)},
+       {"torch_threads", model_threads.EffectiveIntraOpThreads()},
+       {"preprocess_threads", o.batcher.preprocess_threads},
+       {"opencv_threads", opencv_threads},
+       {"max_batch_size", o.batcher.max_batch_size},
+       {"max_queue_delay_us", o.batcher.max_queue_delay_us},
+       {"max_queued_frames", o.batcher.max_queued_frames},
+       {"max_queued_frames_per_session", o.batcher.max_queued_frames_per_session},
+       {"session_capacity", capacity},
+       {"max_sessions", o.sessions.max_sessions},
+       {"max_state_bytes", o.sessions.max_state_bytes},
+       {"state_bytes_per_session", per_session},
+       {"fp16_state", o.sessions.fp16_state},
+       {"idle_ttl_s", o.sessions.idle_ttl_us / 1'000'000},
+       {"when_full", absl::GetFlag(FLAGS_when_full)},
+       {"max_frames_in_flight_per_stream", o.service.max_frames_in_flight_per_stream},
+       {"max_concurrent_streams", o.service.max_concurrent_streams},
+       {"max_message_bytes", o.max_receive_message_bytes},
+       {"max_session_fps", o.sessions.max_frames_per_second},
+       {"reflection", o.reflection},
+       {"tls", o.tls.cert_file.empty() ? "off" : (o.tls.client_ca_file.empty() ? "on" : "mutual")},
+       {"auth", o.auth_tokens_file.empty() ? "off" : "bearer_tokens"},
+       {"memory_bound_bytes", bound.total_bytes()},
+       {"memory_base_bytes", bound.base_bytes},
+       {"memory_state_bytes", bound.session_state_bytes},
+       {"memory_frame_bytes", bound.frame_bytes},
+       {"memory_transport_bytes", bound.transport_bytes},
+       {"memory_result_bytes", bound.result_bytes}});
+  if (capacity < o.sessions.max_sessions) {
+    Log(LogLevel::kWarn, "session_capacity_limited",
+        {{"session_capacity", capacity},
+         {"limit", "max_state_bytes"},
+         {"max_state_bytes", o.sessions.max_state_bytes},
+         {"state_bytes_per_session", per_session},
+         {"max_sessions", o.sessions.max_sessions},
+         {"reason", absl::StrCat("--max_state_bytes holds ", capacity, " sessions of ",
+                                 per_session, " bytes, fewer than --max_sessions")}});
+  }
 }
 
 // --model; else --preset / --config / --weights; else the built-in trained model.
@@ -214,30 +239,34 @@ absl::StatusOr<ModelLoaderOptions> LoaderOptionsFromFlags() {
   const bool explicit_model =
       !loader.preset.empty() || !loader.config_path.empty() || !loader.weights_path.empty();
   if (!loader.model_dir.empty() && explicit_model) {
-    return absl::InvalidArgumentError("--model excludes --preset, --config and --weights");
+    return UsageError("model", "--model excludes --preset, --config and --weights");
   }
   if (loader.model_dir.empty() && !explicit_model) loader.model_dir = DefaultModelDir();
   if (loader.preset.empty()) loader.preset = "small";
   return loader;
 }
 
+// A refused command line or flag value, logged with the flag it names; returns the exit code of a
+// usage error.
+int RefuseConfiguration(const absl::Status& status) {
+  Log(LogLevel::kError, "config_refused",
+      {{"flag", RefusedArgument(status)}, {"reason", std::string(status.message())}});
+  return kExitUsageError;
+}
+
 // --print_capacity: the session capacity `o` gives the model's config, as one JSON object on
 // stdout; the flags and config are checked as serving would check them, and no weights are read.
 // Returns the exit code: 0, or 2 for a refused config or limit.
 int PrintCapacity(const ServerOptions& o) {
-  auto refused = [](const absl::Status& status) {
-    std::fprintf(stderr, "mambabev-server: %s\n", status.ToString().c_str());
-    return 2;
-  };
   absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
-  if (!loader.ok()) return refused(loader.status());
+  if (!loader.ok()) return RefuseConfiguration(loader.status());
   absl::StatusOr<ModelConfig> config = LoadModelConfig(*loader);
-  if (!config.ok()) return refused(config.status());
+  if (!config.ok()) return RefuseConfiguration(config.status());
   SessionStoreOptions sessions = o.sessions;
   sessions.reap_interval_us = 0;
   sessions.bev_elements = config->bev_h * config->bev_w * config->embed_dims;
   absl::StatusOr<std::unique_ptr<SessionStore>> store = SessionStore::Create(sessions);
-  if (!store.ok()) return refused(store.status());
+  if (!store.ok()) return RefuseConfiguration(store.status());
   const int capacity = (*store)->capacity();
   nlohmann::json report = {
       {"model", config->name},
@@ -250,13 +279,9 @@ int PrintCapacity(const ServerOptions& o) {
   return 0;
 }
 
-// Loads the model and attaches it (warm-up included). Runs on the loader thread of
-// LoadOrStop, which exits before serving starts (openmp_pools.h: the worker's OpenMP pool must
-// be the process's only one).
-absl::Status LoadAndAttach(MambaBevServer& server) {
-  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
-  if (!loader.ok()) return loader.status();
-  absl::StatusOr<LoadedModel> loaded = LoadModel(*loader);
+// Loads the model and attaches it (warm-up included).
+absl::Status LoadAndAttach(MambaBevServer& server, const ModelLoaderOptions& loader) {
+  absl::StatusOr<LoadedModel> loaded = LoadModel(loader);
   if (!loaded.ok()) return loaded.status();
   const ModelConfig config = loaded->config;
   const std::string identity = loaded->weights_identity;
@@ -271,27 +296,101 @@ absl::Status LoadAndAttach(MambaBevServer& server) {
   return server.AttachModel(*std::move(model), config, identity);
 }
 
-// Runs LoadAndAttach on a thread of its own while this thread waits for one of `signals`
-// (blocked in every thread). A signal during the load ends the process at once with exit 0,
-// without waiting for the load: nothing has been accepted yet, since the service answers
-// UNAVAILABLE until a model is attached. Otherwise returns the load's status, the loader thread
-// joined (its OpenMP pool gone).
-absl::Status LoadOrStop(MambaBevServer& server, const sigset_t& signals) {
+// LoadAndAttach between a model_load_start line and a model_load_end or model_load_failed one
+// with the seconds it took. Runs on the loader thread of LoadOrStop, which exits before serving
+// starts (openmp_pools.h: the worker's OpenMP pool must be the process's only one).
+absl::Status LoadAndAttachLogged(MambaBevServer& server, const ModelLoaderOptions& loader) {
+  Log(LogLevel::kInfo, "model_load_start",
+      {{"model_dir", loader.model_dir},
+       {"preset", loader.model_dir.empty() && loader.config_path.empty() ? loader.preset : ""},
+       {"config", loader.config_path},
+       {"weights", loader.weights_path},
+       {"device", absl::GetFlag(FLAGS_device)},
+       {"dtype", absl::GetFlag(FLAGS_dtype)}});
+  const absl::Time start = absl::Now();
+  const absl::Status attached = LoadAndAttach(server, loader);
+  const double elapsed_s = std::round(absl::ToDoubleSeconds(absl::Now() - start) * 1e3) / 1e3;
+  if (attached.ok()) {
+    Log(LogLevel::kInfo, "model_load_end", {{"elapsed_s", elapsed_s}});
+  } else {
+    Log(LogLevel::kError, "model_load_failed",
+        {{"elapsed_s", elapsed_s}, {"error", attached.ToString()}});
+  }
+  return attached;
+}
+
+// "SIGTERM", "SIGINT", or the number.
+std::string SignalName(int signal_number) {
+  switch (signal_number) {
+    case SIGTERM: return "SIGTERM";
+    case SIGINT: return "SIGINT";
+  }
+  return absl::StrCat(signal_number);
+}
+
+// Runs LoadAndAttachLogged on a thread of its own while this thread waits for one of `signals`
+// (blocked in every thread). A signal during the load shuts the server down and ends the process
+// with exit 0, without waiting for the load: until the model is attached the service answers
+// UNAVAILABLE, so nothing has been accepted and Shutdown returns at once (and the attach, should
+// it come, fails); a model attached meanwhile (the load was finishing) has its frames drained as
+// after a signal while serving (Shutdown waits for an attach under way, warm-up included).
+// Otherwise returns the load's status, the loader thread joined (its OpenMP pool gone).
+absl::Status LoadOrStop(MambaBevServer& server, const ModelLoaderOptions& loader_options,
+                        const sigset_t& signals) {
   std::promise<absl::Status> done;
   std::future<absl::Status> result = done.get_future();
-  std::thread loader([&server, &done] { done.set_value(LoadAndAttach(server)); });
+  std::thread loader([&server, &loader_options, &done] {
+    done.set_value(LoadAndAttachLogged(server, loader_options));
+  });
   const timespec poll = {0, 50'000'000};  // 50 ms
   while (result.wait_for(std::chrono::seconds(0)) != std::future_status::ready) {
     const int signal_number = sigtimedwait(&signals, nullptr, &poll);
     if (signal_number > 0) {
-      std::fprintf(stderr, "mambabev-server: signal %d while loading the model; stopped\n",
-                   signal_number);
-      std::fflush(stderr);
+      Log(LogLevel::kInfo, "signal_received", {{"signal", SignalName(signal_number)}});
+      server.Shutdown(absl::Now() + absl::Milliseconds(absl::GetFlag(FLAGS_shutdown_grace_ms)));
+      Log(LogLevel::kWarn, "stopped_during_model_load", {{"signal", SignalName(signal_number)}});
       std::_Exit(0);
     }
   }
   loader.join();
   return result.get();
+}
+
+// A part that could not start (`component`: grpc, metrics); returns the exit code.
+int StartFailed(const char* component, const absl::Status& status) {
+  Log(LogLevel::kError, "start_failed", {{"component", component}, {"error", status.ToString()}});
+  return 1;
+}
+
+// The log's format and level from the arguments as given, before they are parsed, so that even a
+// usage error is logged as asked; a value that names no format or level is left to the parse's
+// check (ConfigureLogFromFlags).
+void ConfigureLogFromArguments(const std::vector<std::string>& args) {
+  LogFormat format = LogFormat::kText;
+  LogLevel level = LogLevel::kInfo;
+  for (const std::string& arg : args) {
+    if (absl::StartsWith(arg, "--log_format=")) {
+      format = LogFormatNamed(arg.substr(arg.find('=') + 1)).value_or(format);
+    } else if (absl::StartsWith(arg, "--log_level=")) {
+      level = LogLevelNamed(arg.substr(arg.find('=') + 1)).value_or(level);
+    }
+  }
+  ConfigureLog(format, level);
+}
+
+// --log_format and --log_level as parsed: INVALID_ARGUMENT naming the flag for a value that names
+// no format or level.
+absl::Status ConfigureLogFromFlags() {
+  const std::string format_name = absl::GetFlag(FLAGS_log_format);
+  const std::string level_name = absl::GetFlag(FLAGS_log_level);
+  const std::optional<LogFormat> format = LogFormatNamed(format_name);
+  if (!format.has_value()) return InvalidFlagValue("log_format", "text or json", format_name);
+  const std::optional<LogLevel> level = LogLevelNamed(level_name);
+  if (!level.has_value()) {
+    return InvalidFlagValue("log_level", "debug, info, warn or error", level_name);
+  }
+  ConfigureLog(*format, *level);
+  return absl::OkStatus();
 }
 
 int Run() {
@@ -303,9 +402,14 @@ int Run() {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   absl::StatusOr<ServerOptions> options = OptionsFromFlags();
-  if (!options.ok()) {
-    std::fprintf(stderr, "mambabev-server: %s\n", options.status().ToString().c_str());
-    return 2;
+  if (!options.ok()) return RefuseConfiguration(options.status());
+  absl::StatusOr<ModelLoaderOptions> loader = LoaderOptionsFromFlags();
+  if (!loader.ok()) return RefuseConfiguration(loader.status());
+  const int opencv_flag = absl::GetFlag(FLAGS_opencv_threads);
+  absl::StatusOr<int> opencv_threads = SetOpenCvThreads(opencv_flag);
+  if (!opencv_threads.ok()) {
+    return RefuseConfiguration(
+        InvalidFlagValue("opencv_threads", "a non-negative integer", absl::StrCat(opencv_flag)));
   }
   if (absl::GetFlag(FLAGS_print_capacity)) return PrintCapacity(*options);
   PrometheusMetrics metrics;
@@ -315,38 +419,27 @@ int Run() {
     absl::StatusOr<std::unique_ptr<MetricsHttpServer>> endpoint =
         MetricsHttpServer::Serve(metrics_listen, metrics.registry(),
                                  [&metrics] { return metrics.serving(); });
-    if (!endpoint.ok()) {
-      std::fprintf(stderr, "mambabev-server: %s\n", endpoint.status().ToString().c_str());
-      return 1;
-    }
+    if (!endpoint.ok()) return StartFailed("metrics", endpoint.status());
     metrics_endpoint = *std::move(endpoint);
-    std::fprintf(stderr, "mambabev-server: metrics on port %d (/metrics)\n",
-                 metrics_endpoint->port());
+    Log(LogLevel::kInfo, "metrics_listening",
+        {{"port", metrics_endpoint->port()}, {"path", "/metrics"}});
   }
   absl::StatusOr<std::unique_ptr<MambaBevServer>> server =
       MambaBevServer::Start(*options, &metrics);
-  if (!server.ok()) {
-    std::fprintf(stderr, "mambabev-server: %s\n", server.status().ToString().c_str());
-    return 1;
-  }
-  std::fprintf(stderr, "mambabev-server: listening on port %d, loading the model...\n",
-               (*server)->port());
-  absl::Status attached = LoadOrStop(**server, signals);
+  if (!server.ok()) return StartFailed("grpc", server.status());
+  Log(LogLevel::kInfo, "listening", {{"port", (*server)->port()}});
+  absl::Status attached = LoadOrStop(**server, *loader, signals);
   if (!attached.ok()) {
-    std::fprintf(stderr, "mambabev-server: %s\n", attached.ToString().c_str());
     (*server)->Shutdown(absl::Now());
     return 1;
   }
   const v1::ModelInfo& info = *(*server)->model_info();
   metrics.SetModelInfo({info.preset(), info.weights_id(), absl::GetFlag(FLAGS_device)});
-  PrintSummary(*options, **server);
+  LogServing(*options, **server, *opencv_threads);
   int signal_number = 0;
   sigwait(&signals, &signal_number);
-  std::fprintf(stderr, "mambabev-server: signal %d, draining and shutting down\n", signal_number);
-  const bool drained = (*server)->Shutdown(
-      absl::Now() + absl::Milliseconds(absl::GetFlag(FLAGS_shutdown_grace_ms)));
-  std::fprintf(stderr, "mambabev-server: stopped (%s)\n",
-               drained ? "every accepted frame answered" : "drain deadline passed");
+  Log(LogLevel::kInfo, "signal_received", {{"signal", SignalName(signal_number)}});
+  (*server)->Shutdown(absl::Now() + absl::Milliseconds(absl::GetFlag(FLAGS_shutdown_grace_ms)));
   return 0;
 }
 
@@ -361,10 +454,16 @@ int main(int argc, char** argv) {
       "Serves MambaBEV over gRPC (docs/operations.md).\n",
       mambabev::FlagsDefinedIn(__FILE__),
       {}};
-  mambabev::ParsedCommandLine parsed;
-  if (const std::optional<int> exit_code = mambabev::HandleCommandLine(
-          spec, mambabev::Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
-    return *exit_code;
+  const std::vector<std::string> args = mambabev::Arguments(argc, argv);
+  mambabev::server::ConfigureLogFromArguments(args);
+  const absl::StatusOr<mambabev::ParsedCommandLine> parsed = mambabev::ParseCommandLine(spec, args);
+  if (!parsed.ok()) return mambabev::server::RefuseConfiguration(parsed.status());
+  if (parsed->help) {
+    std::cout << mambabev::CommandHelp(spec);
+    return 0;
+  }
+  if (const absl::Status log = mambabev::server::ConfigureLogFromFlags(); !log.ok()) {
+    return mambabev::server::RefuseConfiguration(log);
   }
   return mambabev::server::Run();
 }

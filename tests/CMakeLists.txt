@@ -29,7 +29,10 @@ mambabev_add_e2e_test(mambabev_e2e_small_model_test small_model_test.cpp)
 mambabev_add_e2e_test(mambabev_e2e_server_binary_test server_binary_test.cpp)
 # A real Prometheus server scraping the binary; the project's alert rules loaded.
 mambabev_add_e2e_test(mambabev_e2e_prometheus_scrape_test prometheus_scrape_test.cpp)
-foreach(test mambabev_e2e_server_binary_test mambabev_e2e_prometheus_scrape_test)
+# The binary's log: the start-up summary, JSON lines, refused flags, nothing secret.
+mambabev_add_e2e_test(mambabev_e2e_server_log_test server_log_test.cpp)
+foreach(test mambabev_e2e_server_binary_test mambabev_e2e_prometheus_scrape_test
+             mambabev_e2e_server_log_test)
   add_dependencies(${test} mambabev-server)
   target_compile_definitions(${test} PRIVATE
                              MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"

@@ -58,11 +58,12 @@ constexpr char kNotStartedByTheDeadline[] = "the server shut down before this fr
 // SIGTERM in the middle of three busy streams. The drain either finishes every admitted frame
 // within --shutdown_grace_ms or, on a slow or loaded machine, passes its deadline and answers the
 // frames not started by then UNAVAILABLE (server/core/batcher.h Drain); server/main.cpp exits 0
-// in both cases and says which on stderr. What must hold either way: each stream's results answer
-// an in-order prefix of its frames, each frame at most once, every OK result before every
-// UNAVAILABLE one (both for the shutdown only), and the stream ends UNAVAILABLE (or OK once every
-// frame was answered after the client's half-close: the server refuses frames read during the
-// drain at once, so a fast writer may get all its frames answered).
+// in both cases and its drain_end log line says which, with its counts. What must hold either
+// way: each stream's results answer an in-order prefix of its frames, each frame at most once,
+// every OK result before every UNAVAILABLE one (both for the shutdown only), and the stream ends
+// UNAVAILABLE (or OK once every frame was answered after the client's half-close: the server
+// refuses frames read during the drain at once, so a fast writer may get all its frames
+// answered); and the drain's counts agree with what the clients were answered.
 void SigtermUnderLoad(int64_t shutdown_grace_ms) {
   testing::ServerProcess process;
   const int port = process.Start({"--metrics_listen=", "--preset=small", "--threads=1",
@@ -118,11 +119,26 @@ void SigtermUnderLoad(int64_t shutdown_grace_ms) {
   for (std::thread& t : readers) t.join();
   EXPECT_EQ(exit_status, 0);  // both when the drain finished and when it passed its deadline
   const std::string log = process.RestOfLog();
-  const bool drained = log.find("stopped (every accepted frame answered)") != std::string::npos;
-  const bool deadline_passed = log.find("stopped (drain deadline passed)") != std::string::npos;
-  EXPECT_NE(drained, deadline_passed) << log;
+  EXPECT_EQ(testing::LogLinesOf(log, "signal_received").size(), 1u) << log;
+  const std::vector<std::string> drain_start = testing::LogLinesOf(log, "drain_start");
+  const std::vector<std::string> drain_end = testing::LogLinesOf(log, "drain_end");
+  ASSERT_EQ(drain_start.size(), 1u) << log;
+  ASSERT_EQ(drain_end.size(), 1u) << log;
+  EXPECT_EQ(testing::LogField(drain_start[0], "open_streams"), std::to_string(kStreams));
+  const int64_t grace_left_ms = std::stoll(testing::LogField(drain_start[0], "grace_ms"));
+  EXPECT_GE(grace_left_ms, 0);
+  EXPECT_LE(grace_left_ms, shutdown_grace_ms);
+  const std::string in_time = testing::LogField(drain_end[0], "in_time");
+  ASSERT_TRUE(in_time == "true" || in_time == "false") << drain_end[0];
+  const bool drained = in_time == "true";
+  const bool deadline_passed = !drained;
+  auto count = [&](const char* key) { return std::stoi(testing::LogField(drain_end[0], key)); };
+  EXPECT_EQ(count("frames_finished") + count("frames_unstarted"), count("frames_pending"));
+  if (drained) {
+    EXPECT_EQ(count("frames_unstarted"), 0) << drain_end[0];
+  }
 
-  int ok = 0, unavailable = 0;
+  int ok = 0, unavailable = 0, refused_results = 0, not_started_results = 0;
   for (int s = 0; s < kStreams; ++s) {
     const StreamOutcome& out = outcomes[s];
     // The results answer a prefix of the frames sent, in order, each frame once: a client resends
@@ -152,6 +168,8 @@ void SigtermUnderLoad(int64_t shutdown_grace_ms) {
       const bool refused = message.rfind(kShuttingDown, 0) == 0;
       const bool not_started = message == kNotStartedByTheDeadline;
       EXPECT_TRUE(refused || not_started) << message;
+      refused_results += refused ? 1 : 0;
+      not_started_results += not_started ? 1 : 0;
       // Only a drain that passed its deadline leaves admitted frames unstarted.
       if (not_started) {
         EXPECT_TRUE(deadline_passed) << log;
@@ -168,6 +186,9 @@ void SigtermUnderLoad(int64_t shutdown_grace_ms) {
       EXPECT_EQ(out.finish.message(), kShuttingDown);
     }
   }
+  // The drain's counts cover every such answer that reached a client.
+  EXPECT_LE(refused_results, count("frames_refused")) << drain_end[0];
+  EXPECT_LE(not_started_results, count("frames_unstarted")) << drain_end[0];
   // Which way it went, for the log of a run on a slow machine.
   std::printf("grace %lld ms: drain %s; %d OK and %d UNAVAILABLE results over %d streams\n",
               static_cast<long long>(shutdown_grace_ms),
@@ -183,12 +204,12 @@ TEST(ServerBinaryTest, SigtermDuringTheModelLoadStopsWithoutWaitingForIt) {
   const int port = process.Start({"--metrics_listen=", "--preset=base", "--threads=1"});
   ASSERT_GT(port, 0) << process.log();
   EXPECT_EQ(process.Stop(SIGTERM, absl::Seconds(10)), 0);
-  EXPECT_NE(process.RestOfLog().find("while loading the model; stopped"), std::string::npos);
+  const std::vector<std::string> stopped =
+      testing::LogLinesOf(process.RestOfLog(), "stopped_during_model_load");
+  ASSERT_EQ(stopped.size(), 1u);
+  EXPECT_EQ(testing::LogField(stopped[0], "signal"), "SIGTERM");
 }
 
-// The command-line rules of every binary (base/command_line.h): a flag given twice, one the
-// server does not take and a positional argument each end it with exit code 2 and a message
-// naming the argument, before anything listens.
 // Runs the server binary with `flags` to its exit; its stdout, and its exit status in *exit_code.
 std::string RunToExit(const std::string& flags, int* exit_code) {
   FILE* pipe = popen(absl::StrCat(MAMBABEV_SERVER_BINARY, " ", flags, " 2>/dev/null").c_str(), "r");
@@ -217,12 +238,19 @@ TEST(ServerBinaryTest, PrintCapacityReportsTheLimitThatBindsWithoutReadingWeight
   EXPECT_EQ(code, 2);
 }
 
+// The command-line rules of every binary (base/command_line.h): a flag given twice, one the
+// server does not take, a positional argument and a value a flag cannot take each end it with
+// exit code 2 and a config_refused log line naming the argument, before anything listens.
 TEST(ServerBinaryTest, RefusesARepeatedUnknownOrPositionalArgumentWithExitTwo) {
   const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
-      {{"--threads=1", "--threads=2"}, "mambabev-server: --threads given twice"},
-      {{"--thread=1"}, "mambabev-server: unknown flag --thread"},
-      {{"small"}, "mambabev-server: expected --flag=value, got \"small\""},
-      {{"--state_location=gpu"}, "--state_location must be device or host; was \"gpu\""},
+      {{"--threads=1", "--threads=2"},
+       " error config_refused flag=threads reason=\"--threads given twice\""},
+      {{"--thread=1"}, " error config_refused flag=thread reason=\"unknown flag --thread\""},
+      {{"small"},
+       R"( error config_refused flag=small reason="expected --flag=value, got \"small\"")"},
+      {{"--state_location=gpu"},
+       R"( error config_refused flag=state_location reason="--state_location: expected device )"
+       R"(or host, got \"gpu\"")"},
   };
   for (const auto& [flags, message] : cases) {
     testing::ServerProcess process;

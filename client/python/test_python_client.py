@@ -66,7 +66,7 @@ def require_server_binary():
 class ServerProcess:
     """The server binary as a subprocess, its stderr drained by a thread (kept in `log`)."""
 
-    _PORT_LINE = re.compile(r"listening on port (\d+)")
+    _PORT_LINE = re.compile(r" listening port=(\d+)")  # the server's `listening` log line
 
     def __init__(self, flags, timeout_s=60.0):
         self.log = []

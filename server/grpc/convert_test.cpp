@@ -67,6 +67,17 @@ TEST(FrameFromProtoTest, ConvertsEveryField) {
   EXPECT_FALSE(request->options.want_forecasts);
 }
 
+// The image bytes change owner without a copy: the request's strings keep the frame's buffers.
+TEST(FrameFromProtoTest, MovesTheImageBytesOutOfTheFrame) {
+  v1::Frame frame = MakeFrame();
+  frame.mutable_cameras(0)->set_data(std::string(4096, 'j'));  // beyond any small-string buffer
+  const char* const bytes = frame.cameras(0).data().data();
+  absl::StatusOr<FrameRequest> request = FrameFromProto(std::move(frame), "", "");
+  ASSERT_TRUE(request.ok()) << request.status();
+  EXPECT_EQ(request->cameras[0].data.data(), bytes);
+  EXPECT_EQ(request->cameras[0].data, std::string(4096, 'j'));
+}
+
 TEST(FrameFromProtoTest, ConvertsCanSignalsWhenPresent) {
   v1::Frame frame = MakeFrame();
   frame.mutable_can()->mutable_velocity_mps()->set_x(4.5);

@@ -5,6 +5,8 @@
 #include <optional>
 #include <utility>
 
+#include <grpcpp/support/message_allocator.h>
+
 #include "absl/strings/str_cat.h"
 #include "base/status_macros.h"
 #include "server/core/frame_validator.h"
@@ -215,6 +217,17 @@ class DetectReactor : public grpc::ServerUnaryReactor {
   std::shared_ptr<std::atomic<bool>> cancelled_ = std::make_shared<std::atomic<bool>>(false);
 };
 
+// The frame of a unary Detect call, taken from the call's message holder, which hands out the
+// request mutable (gRPC reads it no more once the handler runs; the holder lives until the call
+// ends): its image bytes move into the FrameRequest instead of being copied, and the request
+// holds none of them for the rest of the call. A copy only where gRPC provides no holder.
+v1::Frame TakeDetectFrame(grpc::CallbackServerContext* context, const v1::Frame* frame) {
+  auto* messages = static_cast<grpc::MessageHolder<v1::Frame, v1::FrameResult>*>(
+      context->GetRpcAllocatorState());
+  if (messages == nullptr || messages->request() != frame) return *frame;
+  return std::move(*messages->request());
+}
+
 }  // namespace
 
 grpc::ServerBidiReactor<v1::Frame, v1::FrameResult>* MambaBevService::StreamScene(
@@ -228,7 +241,7 @@ grpc::ServerUnaryReactor* MambaBevService::Detect(grpc::CallbackServerContext* c
   absl::StatusOr<std::string> tenant = Authenticate(*context);
   if (!tenant.ok()) return FinishUnary(context, tenant.status());
   absl::StatusOr<FrameRequest> request =
-      FrameFromProto(v1::Frame(*frame), *tenant, MetadataSessionIdOf(*context));
+      FrameFromProto(TakeDetectFrame(context, frame), *tenant, MetadataSessionIdOf(*context));
   if (!request.ok()) {
     hub_->OnRejected(RejectReason::kInvalidFrame);
     return FinishUnary(context, request.status());

@@ -7,6 +7,7 @@ find_package(gRPC CONFIG REQUIRED)
 
 add_library(mambabev_client STATIC
   mambabev_client.cpp
+  scene_sender.cpp
   scene_stream.cpp
   synthetic_frame.cpp
 )
@@ -25,3 +26,4 @@ mambabev_add_unit_tests(mambabev_client ${CMAKE_CURRENT_SOURCE_DIR})
 add_subdirectory(scene)
 add_subdirectory(render)
 add_subdirectory(apps)
+add_subdirectory(mcap)

@@ -28,6 +28,25 @@ namespace {
 constexpr char kSessionIdMetadataKey[] = "x-session-id";
 constexpr char kRetryDelayMetadataKey[] = "retry-delay-ms";
 
+// `name`: the policy's field in ClientOptions, for the message.
+absl::Status ValidateRetryPolicy(const std::string& name, const RetryPolicy& r) {
+  auto invalid = [&name](const std::string& field, const std::string& rule, auto was) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(name, ".", field, " must be ", rule, "; was ", was));
+  };
+  if (r.max_attempts <= 0) return invalid("max_attempts", "positive", r.max_attempts);
+  if (r.initial_backoff_ms < 0) {
+    return invalid("initial_backoff_ms", "non-negative", r.initial_backoff_ms);
+  }
+  if (!(r.multiplier >= 1.0)) return invalid("multiplier", ">= 1", r.multiplier);
+  if (r.max_backoff_ms < r.initial_backoff_ms) {
+    return invalid("max_backoff_ms", absl::StrCat(">= ", name, ".initial_backoff_ms"),
+                   r.max_backoff_ms);
+  }
+  if (!(r.jitter >= 0.0 && r.jitter < 1.0)) return invalid("jitter", "in [0, 1)", r.jitter);
+  return absl::OkStatus();
+}
+
 absl::Status ValidateOptions(const ClientOptions& o) {
   auto invalid = [](const std::string& field, const std::string& rule, auto was) {
     return absl::InvalidArgumentError(absl::StrCat(field, " must be ", rule, "; was ", was));
@@ -42,17 +61,11 @@ absl::Status ValidateOptions(const ClientOptions& o) {
   if (o.tls_cert_file.empty() != o.tls_key_file.empty()) {
     return absl::InvalidArgumentError("tls_cert_file and tls_key_file must be given together");
   }
-  const RetryPolicy& r = o.retry;
-  if (r.max_attempts <= 0) return invalid("retry.max_attempts", "positive", r.max_attempts);
-  if (r.initial_backoff_ms < 0) {
-    return invalid("retry.initial_backoff_ms", "non-negative", r.initial_backoff_ms);
+  if (o.connect_timeout_ms <= 0) {
+    return invalid("connect_timeout_ms", "positive", o.connect_timeout_ms);
   }
-  if (!(r.multiplier >= 1.0)) return invalid("retry.multiplier", ">= 1", r.multiplier);
-  if (r.max_backoff_ms < r.initial_backoff_ms) {
-    return invalid("retry.max_backoff_ms", ">= retry.initial_backoff_ms", r.max_backoff_ms);
-  }
-  if (!(r.jitter >= 0.0 && r.jitter < 1.0)) return invalid("retry.jitter", "in [0, 1)", r.jitter);
-  return absl::OkStatus();
+  if (absl::Status retry = ValidateRetryPolicy("retry", o.retry); !retry.ok()) return retry;
+  return ValidateRetryPolicy("stream_retry", o.stream_retry);
 }
 
 }  // namespace

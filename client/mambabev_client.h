@@ -83,6 +83,14 @@ struct ClientOptions {
   // in transport buffers. Must be positive.
   int stream_window_frames = 4;
   RetryPolicy retry;
+  // SceneSender (scene_sender.h): StreamScene calls in a row without an OK result before a scene
+  // gives up, and the waits between them. Longer than `retry`: a proxy takes a dead replica out
+  // of its ring only after its health checks fail (deploy/haproxy: about 2 s).
+  RetryPolicy stream_retry = {/*max_attempts=*/8, /*initial_backoff_ms=*/100, /*multiplier=*/2.0,
+                              /*max_backoff_ms=*/2000, /*jitter=*/0.2};
+  // SceneSender: how long the channel may take to connect before a stream call, ms; past it the
+  // attempt fails UNAVAILABLE (and is retried under stream_retry). Must be positive.
+  int64_t connect_timeout_ms = 5'000;
 };
 
 // grpc::Status -> absl::Status with the same code and message.

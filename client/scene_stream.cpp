@@ -5,8 +5,9 @@
 
 namespace mambabev::client {
 
-SceneStream::SceneStream(MambaBevClient* client, std::string session_id)
+SceneStream::SceneStream(MambaBevClient* client, std::string session_id, bool mark_restarts)
     : session_id_(std::move(session_id)),
+      mark_restarts_(mark_restarts),
       window_(client->options().stream_window_frames),
       max_message_bytes_(client->options().max_message_bytes) {
   context_.set_deadline(std::chrono::system_clock::now() +
@@ -63,7 +64,8 @@ void SceneStream::ReadOneLocked() {
   v1::FrameResult result;
   const bool ok = stream_->Read(&result);
   // Marked as soon as it arrives, so that a Send which received it restarts the scene at once.
-  if (ok && result.status().code() == static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION)) {
+  if (ok && mark_restarts_ &&
+      result.status().code() == static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION)) {
     restart_pending_.store(true);
   }
   mu_.Lock();

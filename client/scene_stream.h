@@ -10,7 +10,8 @@
 // arrives as a result whose status is not OK; the stream goes on.
 //
 // "Session unknown" policy (see mambabev_client.h): a result with status FAILED_PRECONDITION marks
-// the session, and the next frame sent goes out with start_of_scene = true.
+// the session, and the next frame sent goes out with start_of_scene = true (unless the stream was
+// made with mark_restarts = false: then the caller decides, as SceneSender does, scene_sender.h).
 //
 // Stream-level RESOURCE_EXHAUSTED (see mambabev_client.h) comes in two kinds, which Finish tells
 // apart: with the server's `retry-delay-ms` trailing metadata the stream was refused by the
@@ -42,8 +43,8 @@ namespace mambabev::client {
 class SceneStream {
  public:
   // Starts the call (x-session-id metadata, ClientOptions::stream_timeout_ms deadline).
-  // `client` must outlive the stream.
-  SceneStream(MambaBevClient* client, std::string session_id);
+  // `client` must outlive the stream. `mark_restarts`: apply the "session unknown" policy.
+  SceneStream(MambaBevClient* client, std::string session_id, bool mark_restarts = true);
   ~SceneStream();  // cancels the call if Finish was not reached
   SceneStream(const SceneStream&) = delete;
   SceneStream& operator=(const SceneStream&) = delete;
@@ -83,6 +84,7 @@ class SceneStream {
   }
 
   std::string session_id_;
+  const bool mark_restarts_;
   const int window_;
   grpc::ClientContext context_;
   std::unique_ptr<grpc::ClientReaderWriter<v1::Frame, v1::FrameResult>> stream_;

@@ -30,5 +30,13 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
 
+# npm packages the tests use (tools/node/package.json), at the versions its lock file pins.
+# The stamp is the lock file the installed tree came from.
+stamp=tools/node/node_modules/.installed-from-lock.json
+if ! cmp -s tools/node/package-lock.json "$stamp"; then
+  npm ci --prefix tools/node --no-audit --no-fund
+  cp tools/node/package-lock.json "$stamp"
+fi
+
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
 cmake --build build --parallel "$(nproc)"

@@ -22,12 +22,13 @@ class ResultLog {
   struct Entry {
     std::string session;
     absl::StatusOr<FrameResult> result;
+    absl::Time called;  // real time
   };
 
   Batcher::Callback For(const std::string& session) {
     return [this, session](absl::StatusOr<FrameResult> r) {
       absl::MutexLock lock(&mu_);
-      entries_.push_back({session, std::move(r)});
+      entries_.push_back({session, std::move(r), absl::Now()});
     };
   }
   void WaitFor(size_t n) {
@@ -239,6 +240,36 @@ TEST_F(BatcherTest, ABatchRunsAtOnceWhenEveryLiveSessionHasAFrameInIt) {
   ASSERT_EQ(batches.size(), 2u);
   EXPECT_EQ(batches[0], (FakeModel::BatchRecord{{"s0", 0}}));
   EXPECT_EQ(batches[1], (FakeModel::BatchRecord{{"s1", 0}, {"s0", 1}}));
+}
+
+// Two ready frames, three live sessions, max_batch_size 4: no frame can complete the batch, so
+// the worker runs the two together once max_queue_delay_us has passed since the earlier became
+// ready, and not before. The delay is a real-time wait (clock.h), so the test bounds real time
+// from below: a frame becomes ready after it is submitted, hence a batch that waited the delay
+// finishes at least that long after the submission, however late any thread runs.
+TEST_F(BatcherTest, APartialBatchRunsOnceTheQueueDelayHasPassed) {
+  constexpr int64_t kDelayUs = 200'000;
+  Make(Options(4, kDelayUs));
+  model_->Block();
+  ASSERT_TRUE(Submit(TestFrame("s0", 1, true)).ok());  // a lone session: runs at once
+  model_->WaitForCalls(1);                              // and holds the worker
+  const absl::Time submitted = absl::Now();
+  ASSERT_TRUE(Submit(TestFrame("s1", 1, true)).ok());
+  ASSERT_TRUE(Submit(TestFrame("s2", 1, true)).ok());
+  observer_.WaitForPreprocessed(3);  // both ready while s0 still runs
+  model_->Unblock();
+  ASSERT_TRUE(log_.WaitFor(3, absl::Seconds(60))) << "the partial batch never ran";
+  const auto entries = log_.entries();
+  ASSERT_EQ(entries.size(), 3u);
+  for (size_t i = 1; i < 3; ++i) {
+    ASSERT_TRUE(entries[i].result.ok()) << entries[i].session << ": " << entries[i].result.status();
+    EXPECT_EQ(entries[i].result->batch_size, 2) << entries[i].session;
+    EXPECT_GE(entries[i].called - submitted, absl::Microseconds(kDelayUs))
+        << entries[i].session << " ran before the queue delay had passed";
+  }
+  EXPECT_EQ(model_->batches(), (std::vector<FakeModel::BatchRecord>{
+                                   {{"s0", 0}}, {{"s1", 0}, {"s2", 0}}}));
+  EXPECT_EQ(observer_.batch_sizes(), (std::vector<int>{1, 2}));
 }
 
 TEST_F(BatcherTest, QueueBoundsRefuseWithResourceExhaustedAndLoseNoAcceptedFrame) {

@@ -122,6 +122,11 @@ foreach(test grpc_service_test grpc_storm_test)
   set_target_properties(${test} PROPERTIES ENABLE_EXPORTS ON)
 endforeach()
 
+# The client's stream window: a writer and a reader thread, and Send reading on its own behalf.
+add_executable(scene_stream_test ${root}/client/scene_stream_test.cpp ${test_objects})
+target_link_libraries(scene_stream_test PRIVATE grpc_sanitized GTest::gtest GTest::gtest_main dl)
+set_target_properties(scene_stream_test PROPERTIES ENABLE_EXPORTS ON)
+
 if(MAMBABEV_SANITIZER STREQUAL "address")
   add_executable(frame_fuzzer ${root}/tests/fuzz/frame_fuzzer.cpp)
   target_compile_options(frame_fuzzer PRIVATE -fsanitize=fuzzer)

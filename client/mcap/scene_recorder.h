@@ -1,0 +1,54 @@
+// Records a scene as it was served into an MCAP file (mcap_writer.h) that Foxglove, Lichtblick
+// and Rerun open with no plug-in: JSON message encoding, Foxglove's schema names, and JSON
+// Schemas of the fields written.
+//
+// Topics (frame ids: "world" the global frame, "ego" the vehicle, each camera's name):
+//   /tf                         foxglove.FrameTransform  world -> ego (the frame's ego pose) and
+//                                                        ego -> each camera (cam_to_ego)
+//   /<camera>/image             foxglove.CompressedImage the frame's JPEG or PNG bytes as sent
+//                                                        (raw RGB frames have none)
+//   /<camera>/calibration       foxglove.CameraCalibration  K as sent, P = [K | 0]
+//   /detections                 foxglove.SceneUpdate     one entity per detection in the ego
+//                                                        frame: a cube (colour per class; class,
+//                                                        score and attribute in its metadata), a
+//                                                        velocity arrow, a line strip per
+//                                                        forecast mode; the planned trajectory
+//                                                        and the ego box as entities of their
+//                                                        own; each update first deletes the last
+// Every message's log and publish time is the frame's timestamp (ns).
+//
+// Threading: one thread at a time.
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "client/mcap/mcap_writer.h"
+#include "mambabev/v1/mambabev.pb.h"
+
+namespace mambabev::client {
+
+class SceneRecorder {
+ public:
+  // Creates `path`. false (error() says why) when it cannot be written.
+  bool Open(const std::string& path);
+  // The frame's cameras and ego pose, as sent.
+  bool RecordFrame(const v1::Frame& frame);
+  // The detections (and plan) of `result`, the answer to `frame`. Results that are not OK
+  // record nothing.
+  bool RecordResult(const v1::Frame& frame, const v1::FrameResult& result);
+  // Finishes the file (summary and indexes).
+  bool Close();
+
+  const std::string& error() const { return writer_.error(); }
+
+ private:
+  // The channel of `topic`, added with `schema` on first use.
+  uint16_t Channel(const std::string& topic, const std::string& schema);
+
+  McapWriter writer_;
+  std::map<std::string, uint16_t> schemas_;   // by name
+  std::map<std::string, uint16_t> channels_;  // by topic
+};
+
+}  // namespace mambabev::client

@@ -287,29 +287,125 @@ TEST_F(GrpcServiceTest, ServesUnavailableAndNotServingUntilTheModelIsAttached) {
   EXPECT_EQ(info.status().message(), "the model is loading; retry shortly");
 }
 
-// Collects a watcher's events on its own thread; optionally waits for `go` before reading.
+// A watcher: Start reads the first event (`first`, the live one) on the calling thread, then
+// collects the others on a thread of its own, optionally once `go` is notified.
 struct Watcher {
   grpc::ClientContext context;
   std::unique_ptr<grpc::ClientReader<v1::WatchEvent>> reader;
-  std::vector<v1::WatchEvent> events;
+  v1::WatchEvent first;
+  bool has_first = false;
+  std::vector<v1::WatchEvent> events;  // after the first
   grpc::Status status;
   std::thread thread;
 
   void Start(v1::MambaBEV::Stub* stub, const std::string& session, int buffer,
-             absl::Notification* go) {
+             absl::Notification* go = nullptr) {
     v1::WatchRequest request;
     request.set_session_id(session);
     request.set_buffer_size(buffer);
     reader = stub->WatchSession(&context, request);
-    reader->WaitForInitialMetadata();
+    has_first = reader->Read(&first);
     thread = std::thread([this, go] {
       if (go != nullptr) go->WaitForNotification();
       v1::WatchEvent event;
-      while (reader->Read(&event)) events.push_back(event);
+      while (has_first && reader->Read(&event)) events.push_back(event);
       status = reader->Finish();
     });
   }
+  // The live event's latest frame index; -1 when it carried none.
+  int64_t LiveIndex() const {
+    return first.live().has_latest() ? first.live().latest().frame_index() : -1;
+  }
 };
+
+// The first event says the subscription is live, before the session has any result: a watcher
+// needs no sleep before it sends frames.
+TEST_F(GrpcServiceTest, AWatchersFirstEventIsLiveBeforeTheSessionHasAResult) {
+  Start();
+  model_->Block();
+  std::thread first_frame([this] { EXPECT_TRUE(client_->Detect(Frame("fresh", 0, true)).ok()); });
+  model_->WaitForCalls(1);  // the session exists; its first frame runs, held
+  Watcher watcher;
+  watcher.Start(client_->stub(), "fresh", 0);
+  EXPECT_TRUE(watcher.has_first);
+  EXPECT_TRUE(watcher.first.has_live());
+  EXPECT_FALSE(watcher.first.live().has_latest());
+  EXPECT_EQ(watcher.first.dropped(), 0);
+  model_->Unblock();
+  first_frame.join();
+  ASSERT_TRUE(client_->EndSession("fresh").ok());
+  watcher.thread.join();
+  EXPECT_TRUE(watcher.status.ok()) << watcher.status.error_message();
+  ASSERT_EQ(watcher.events.size(), 1u);
+  ASSERT_TRUE(watcher.events[0].has_result());
+  EXPECT_EQ(watcher.events[0].result().frame_index(), 0);
+}
+
+// After N frames a new watcher's live event carries frame N-1's result, and frame N's result
+// follows exactly once.
+TEST_F(GrpcServiceTest, AWatchersLiveEventCarriesTheLatestResultAndTheNextFollowsOnce) {
+  Start();
+  constexpr int kFrames = 3;
+  for (int i = 0; i < kFrames; ++i) ASSERT_TRUE(client_->Detect(Frame("seen", i, i == 0)).ok());
+  Watcher watcher;
+  watcher.Start(client_->stub(), "seen", 0);
+  EXPECT_TRUE(watcher.has_first);
+  EXPECT_TRUE(watcher.first.has_live());
+  EXPECT_TRUE(watcher.first.live().has_latest());
+  const v1::FrameResult& latest = watcher.first.live().latest();
+  EXPECT_EQ(latest.frame_index(), kFrames - 1);
+  EXPECT_EQ(latest.timestamp_us(), Frame("", kFrames - 1).timestamp_us());
+  EXPECT_EQ(latest.session_id(), "seen");
+  EXPECT_EQ(latest.detections_size(), 2);
+  EXPECT_EQ(latest.SerializeAsString(), client_->GetLatest("seen")->SerializeAsString());
+  ASSERT_TRUE(client_->Detect(Frame("seen", kFrames)).ok());
+  ASSERT_TRUE(client_->EndSession("seen").ok());
+  watcher.thread.join();
+  EXPECT_TRUE(watcher.status.ok()) << watcher.status.error_message();
+  ASSERT_EQ(watcher.events.size(), 1u);
+  ASSERT_TRUE(watcher.events[0].has_result());
+  EXPECT_EQ(watcher.events[0].result().frame_index(), kFrames);
+  EXPECT_EQ(watcher.events[0].dropped(), 0);
+}
+
+// Watchers that start while a stream's results arrive: each one's events continue exactly where
+// its live event's result left off, none missing and none twice, whenever it started.
+TEST_F(GrpcServiceTest, WatchersStartingWhileResultsArriveMissNoneAndRepeatNone) {
+  Start();
+  constexpr int kFrames = 40;
+  constexpr int kWatchers = 12;
+  ASSERT_TRUE(client_->Detect(Frame("busy", 0, true)).ok());
+  std::vector<v1::Frame> frames;
+  for (int i = 1; i < kFrames; ++i) frames.push_back(Frame("", i));
+  absl::Status finish;
+  std::thread streamer([&] { StreamAll("busy", std::move(frames), &finish); });
+  std::vector<std::unique_ptr<Watcher>> watchers;
+  for (int w = 0; w < kWatchers; ++w) {
+    watchers.push_back(std::make_unique<Watcher>());
+    watchers.back()->Start(client_->stub(), "busy", 1024);
+  }
+  streamer.join();
+  EXPECT_TRUE(finish.ok()) << finish;
+  EXPECT_TRUE(client_->EndSession("busy").ok());
+  for (auto& watcher : watchers) watcher->thread.join();
+  int mid_stream = 0;
+  for (auto& watcher : watchers) {
+    EXPECT_TRUE(watcher->status.ok()) << watcher->status.error_message();
+    ASSERT_TRUE(watcher->has_first && watcher->first.has_live());
+    mid_stream += watcher->LiveIndex() < kFrames - 1 ? 1 : 0;
+    int64_t expected = watcher->LiveIndex() + 1;
+    EXPECT_GE(expected, 1);  // frame 0 ran before any watcher started
+    for (const v1::WatchEvent& e : watcher->events) {
+      ASSERT_TRUE(e.has_result());
+      EXPECT_EQ(e.result().frame_index(), expected);
+      EXPECT_EQ(e.dropped(), 0);
+      ++expected;
+    }
+    EXPECT_EQ(expected, kFrames);
+  }
+  std::printf("%d of %d watchers started while the stream's results arrived\n", mid_stream,
+              kWatchers);
+}
 
 TEST_F(GrpcServiceTest, WatchersGetEveryResultOrCountWhatTheyMissed) {
   Start();
@@ -320,8 +416,12 @@ TEST_F(GrpcServiceTest, WatchersGetEveryResultOrCountWhatTheyMissed) {
   auto slow_stub = testing::TinyWindowStub(server_->port());
   Watcher fast, slow;
   absl::Notification go;
-  fast.Start(client_->stub(), "watched", 0, nullptr);
+  fast.Start(client_->stub(), "watched", 0);
   slow.Start(slow_stub.get(), "watched", 2, &go);
+  for (const Watcher* w : {&fast, &slow}) {
+    EXPECT_TRUE(w->has_first && w->first.has_live());
+    EXPECT_EQ(w->LiveIndex(), 0);  // frame 0's result, never counted as dropped
+  }
   for (int i = 1; i <= kFrames; ++i) ASSERT_TRUE(client_->Detect(Frame("watched", i)).ok());
   go.Notify();
   ASSERT_TRUE(client_->EndSession("watched").ok());  // ends both watch streams with OK
@@ -351,9 +451,10 @@ TEST_F(GrpcServiceTest, WatchersGetEveryResultOrCountWhatTheyMissed) {
 TEST_F(GrpcServiceTest, WatchOfUnknownSessionIsNotFound) {
   Start();
   Watcher watcher;
-  watcher.Start(client_->stub(), "ghost", 0, nullptr);
+  watcher.Start(client_->stub(), "ghost", 0);
   watcher.thread.join();
   EXPECT_EQ(watcher.status.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_FALSE(watcher.has_first);  // no live event
   EXPECT_TRUE(watcher.events.empty());
 }
 

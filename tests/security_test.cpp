@@ -5,7 +5,9 @@
 #include <chrono>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <grpcpp/create_channel.h>
@@ -203,8 +205,13 @@ TEST_F(SecurityTest, ATenantCannotSeeContinueEndOrListAnotherTenantsSession) {
   EXPECT_TRUE(alpha->DescribeSession("shared-id").ok());
 }
 
-// WatchSession's status with `token`'s tenant: the first event's read fails and Finish says why.
-grpc::Status WatchStatus(int port, const std::string& token, const std::string& session) {
+// A WatchSession call with `token`'s tenant: its first event, if any (then the call is
+// cancelled), and its status.
+struct WatchOutcome {
+  std::optional<v1::WatchEvent> first;
+  grpc::Status status;
+};
+WatchOutcome WatchFirst(int port, const std::string& token, const std::string& session) {
   auto stub = v1::MambaBEV::NewStub(grpc::CreateChannel("127.0.0.1:" + std::to_string(port),
                                                         grpc::InsecureChannelCredentials()));
   grpc::ClientContext context;
@@ -214,25 +221,51 @@ grpc::Status WatchStatus(int port, const std::string& token, const std::string& 
   request.set_session_id(session);
   std::unique_ptr<grpc::ClientReader<v1::WatchEvent>> reader =
       stub->WatchSession(&context, request);
+  WatchOutcome outcome;
   v1::WatchEvent event;
-  while (reader->Read(&event)) {
+  if (reader->Read(&event)) {
+    outcome.first = event;
+    context.TryCancel();
+    while (reader->Read(&event)) {
+    }
   }
-  return reader->Finish();
+  outcome.status = reader->Finish();
+  return outcome;
 }
 
-// Watching another tenant's session is refused exactly as watching one that never existed.
+// Watching another tenant's session is refused exactly as watching one that never existed,
+// before any event (the live event would carry the session's latest result).
 TEST_F(SecurityTest, ATenantCannotWatchAnotherTenantsSession) {
   ASSERT_TRUE(Start(WithTokens()).ok());
   ASSERT_TRUE(ClientWithToken("alpha-secret-token")->Detect(Frame("shared-id", 0, true)).ok());
-  const grpc::Status other = WatchStatus(server_->port(), "beta-secret-token", "shared-id");
-  const grpc::Status ghost = WatchStatus(server_->port(), "alpha-secret-token", "ghost-id");
-  EXPECT_EQ(other.error_code(), grpc::StatusCode::NOT_FOUND);
-  EXPECT_EQ(ghost.error_code(), grpc::StatusCode::NOT_FOUND);
-  std::string expected = ghost.error_message();
+  const WatchOutcome other = WatchFirst(server_->port(), "beta-secret-token", "shared-id");
+  const WatchOutcome ghost = WatchFirst(server_->port(), "alpha-secret-token", "ghost-id");
+  EXPECT_FALSE(other.first.has_value());
+  EXPECT_FALSE(ghost.first.has_value());
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(ghost.status.error_code(), grpc::StatusCode::NOT_FOUND);
+  std::string expected = ghost.status.error_message();
   const size_t at = expected.find("ghost-id");
   ASSERT_NE(at, std::string::npos) << expected;
   expected.replace(at, 8, "shared-id");
-  EXPECT_EQ(other.error_message(), expected);
+  EXPECT_EQ(other.status.error_message(), expected);
+}
+
+// Two tenants' sessions of one id: each watcher's live event carries its own tenant's result.
+TEST_F(SecurityTest, AWatchersLiveEventCarriesItsOwnTenantsResult) {
+  ASSERT_TRUE(Start(WithTokens()).ok());
+  const v1::Frame alpha_frame = Frame("shared-id", 0, true);
+  const v1::Frame beta_frame = Frame("shared-id", 5, true);
+  ASSERT_TRUE(ClientWithToken("alpha-secret-token")->Detect(alpha_frame).ok());
+  ASSERT_TRUE(ClientWithToken("beta-secret-token")->Detect(beta_frame).ok());
+  for (const auto& [token, frame] : {std::pair{"alpha-secret-token", alpha_frame},
+                                     std::pair{"beta-secret-token", beta_frame}}) {
+    const WatchOutcome own = WatchFirst(server_->port(), token, "shared-id");
+    ASSERT_TRUE(own.first.has_value()) << token;
+    ASSERT_TRUE(own.first->live().has_latest()) << token;
+    EXPECT_EQ(own.first->live().latest().timestamp_us(), frame.timestamp_us()) << token;
+    EXPECT_EQ(own.status.error_code(), grpc::StatusCode::CANCELLED) << token;
+  }
 }
 
 // Without tokens the tenant header names the tenant, so it follows the tokens file's tenant rule:

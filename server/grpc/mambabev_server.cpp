@@ -279,6 +279,12 @@ void MambaBevServer::Housekeeping() {
         hub_.EndSession(key, grpc::Status::OK);
       }
     }
+    for (const WatchHub::LatestResult& latest : hub_.LatestResults()) {
+      const SessionKey& key = latest.first;
+      if (absl::IsNotFound(sessions_->Describe(key.first, key.second).status())) {
+        hub_.ForgetLatest(key, latest.second);
+      }
+    }
   }
 }
 

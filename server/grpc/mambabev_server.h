@@ -11,9 +11,10 @@
 //                   cancels whatever is left. Logs drain_start (open streams, queued frames)
 //                   and drain_end (frames finished, answered UNAVAILABLE unstarted, refused;
 //                   elapsed). Called by the destructor if not before.
-// A housekeeping thread turns health NOT_SERVING when the worker breaks (Batcher::status) and
-// ends WatchSession calls of sessions that no longer exist (a session ending between a call's
-// check and its registration; the hub ends the others at once), every
+// A housekeeping thread turns health NOT_SERVING when the worker breaks (Batcher::status), ends
+// WatchSession calls of sessions that no longer exist (a session ending between a call's check
+// and its registration; the hub ends the others at once) and drops the watch hub's latest result
+// of such sessions (a result whose frame ran while its session ended), every
 // housekeeping_interval_ms.
 //
 // Threading: AttachModel, Shutdown and the accessors may be called from any thread; Shutdown once.

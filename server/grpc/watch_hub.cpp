@@ -10,6 +10,8 @@ namespace mambabev::server {
 bool WatchHub::Register(const SessionKey& key, WatchSessionReactor* reactor) {
   absl::MutexLock lock(&mu_);
   if (ended_) return false;
+  auto latest = latest_.find(key);
+  reactor->SetLive(latest == latest_.end() ? nullptr : latest->second);
   subscribers_[key].insert(reactor);
   return true;
 }
@@ -24,10 +26,13 @@ void WatchHub::Unregister(const SessionKey& key, WatchSessionReactor* reactor) {
 
 void WatchHub::OnFrameResult(const std::string& tenant, const FrameResult& result) {
   next_->OnFrameResult(tenant, result);
+  auto latest = std::make_shared<const FrameResult>(result);
+  const SessionKey key(tenant, result.session_id);
   std::vector<WatchSessionReactor*> pinned;
   {
     absl::MutexLock lock(&mu_);
-    auto it = subscribers_.find(SessionKey(tenant, result.session_id));
+    latest_[key] = std::move(latest);
+    auto it = subscribers_.find(key);
     if (it == subscribers_.end()) return;
     auto wire = std::make_shared<v1::FrameResult>();
     ResultToProto(result, wire.get());
@@ -52,6 +57,7 @@ void WatchHub::EndSession(const SessionKey& key, const grpc::Status& status) {
   std::vector<WatchSessionReactor*> pinned;
   {
     absl::MutexLock lock(&mu_);
+    latest_.erase(key);
     auto it = subscribers_.find(key);
     if (it == subscribers_.end()) return;
     for (WatchSessionReactor* reactor : it->second) {
@@ -92,6 +98,18 @@ std::vector<SessionKey> WatchHub::WatchedSessions() const {
   keys.reserve(subscribers_.size());
   for (const auto& entry : subscribers_) keys.push_back(entry.first);
   return keys;
+}
+
+std::vector<WatchHub::LatestResult> WatchHub::LatestResults() const {
+  absl::MutexLock lock(&mu_);
+  return std::vector<LatestResult>(latest_.begin(), latest_.end());
+}
+
+void WatchHub::ForgetLatest(const SessionKey& key,
+                            const std::shared_ptr<const FrameResult>& result) {
+  absl::MutexLock lock(&mu_);
+  auto it = latest_.find(key);
+  if (it != latest_.end() && it->second == result) latest_.erase(it);
 }
 
 }  // namespace mambabev::server

@@ -1,5 +1,6 @@
 #include "server/grpc/watch_session_reactor.h"
 
+#include "server/grpc/convert.h"
 #include "server/grpc/handoff_annotations.h"
 
 #include <utility>
@@ -14,20 +15,20 @@ WatchSessionReactor::WatchSessionReactor(WatchHub* hub, SessionKey key, int buff
     // it has this reactor (OnCancel can come as soon as the first operation starts).
     absl::MutexLock lock(&mu_);
   }
-  if (!error.has_value()) {
-    // Tells the subscriber it is registered; sent before any write can start.
-    StartSendInitialMetadata();
-    if (!hub_->Register(key_, this)) {
-      error = grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down");
-    }
+  if (!error.has_value() && !hub_->Register(key_, this)) {
+    error = grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down");
   }
   if (error.has_value()) {
-    {
-      absl::MutexLock lock(&mu_);
-      end_status_ = *error;
-    }
-    Pump();
+    absl::MutexLock lock(&mu_);
+    end_status_ = *error;
   }
+  Pump();  // the live event, or the end
+}
+
+void WatchSessionReactor::SetLive(std::shared_ptr<const FrameResult> latest) {
+  absl::MutexLock lock(&mu_);
+  live_due_ = true;
+  live_latest_ = std::move(latest);
 }
 
 void WatchSessionReactor::PushPinned(std::shared_ptr<const v1::FrameResult> result) {
@@ -43,8 +44,9 @@ void WatchSessionReactor::EndPinned(const grpc::Status& status) {
 }
 
 void WatchSessionReactor::Pump() {
-  enum class Action { kNone, kWrite, kFinish } action = Action::kNone;
+  enum class Action { kNone, kWriteLive, kWrite, kFinish } action = Action::kNone;
   grpc::Status finish_status;
+  std::shared_ptr<const FrameResult> live_latest;
   {
     absl::MutexLock lock(&mu_);
     if (writing_ || finished_) return;
@@ -52,6 +54,11 @@ void WatchSessionReactor::Pump() {
       finished_ = true;
       finish_status = grpc::Status::CANCELLED;
       action = Action::kFinish;
+    } else if (live_due_) {
+      live_due_ = false;
+      live_latest = std::move(live_latest_);
+      writing_ = true;
+      action = Action::kWriteLive;
     } else if (!buffer_.empty()) {
       auto [result, dropped] = buffer_.Pop();
       *event_.mutable_result() = *result;
@@ -64,7 +71,14 @@ void WatchSessionReactor::Pump() {
       action = Action::kFinish;
     }
   }
-  if (action == Action::kWrite) {
+  if (action == Action::kWriteLive) {
+    // event_ is the writer's from writing_ on, so it is filled outside the lock, which a hub
+    // push on the worker would otherwise wait for.
+    event_.Clear();
+    v1::WatchLive* live = event_.mutable_live();
+    if (live_latest != nullptr) ResultToProto(*live_latest, live->mutable_latest());
+  }
+  if (action == Action::kWriteLive || action == Action::kWrite) {
     HandOffToGrpc(&event_);
     StartWrite(&event_);
   }

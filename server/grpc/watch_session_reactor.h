@@ -1,7 +1,7 @@
-// One WatchSession call: writes the session's results from a bounded WatchBuffer, one write in
-// flight; each event carries the count of results dropped for this subscriber since the previous
-// event. Initial metadata goes out as soon as the subscriber is registered, so a client that has
-// it knows every later result will reach it (or be counted as dropped).
+// One WatchSession call: first the live event (the session's latest result when the hub
+// registered the subscriber), then the session's results from a bounded WatchBuffer, one write in
+// flight; each result event carries the count of results dropped for this subscriber since the
+// previous event. The live event is written at once and never dropped.
 //
 // Lifetime (reactor_lifetime.h): created by the service, deleted after OnDone once no one holds a
 // pin. The hub pins a reactor (under its lock) before touching it outside its lock, so a reactor
@@ -17,6 +17,7 @@
 
 #include "absl/synchronization/mutex.h"
 #include "mambabev/v1/mambabev.pb.h"
+#include "server/core/frame.h"
 #include "server/grpc/reactor_lifetime.h"
 #include "server/grpc/watch_buffer.h"
 #include "server/grpc/watch_hub.h"
@@ -26,11 +27,14 @@ namespace mambabev::server {
 class WatchSessionReactor final
     : public ReactorLifetime<grpc::ServerWriteReactor<v1::WatchEvent>> {
  public:
-  // Registers with `hub` (when `key` is set); if the hub has ended, the call ends UNAVAILABLE.
-  // With `error`, the call ends with it at once and nothing is registered.
+  // Registers with `hub` (when `key` is set) and writes the live event; if the hub has ended, the
+  // call ends UNAVAILABLE. With `error`, the call ends with it at once and nothing is registered.
   WatchSessionReactor(WatchHub* hub, SessionKey key, int buffer_size,
                       std::optional<grpc::Status> error = std::nullopt);
 
+  // Called by the hub inside Register, with its lock held: the live event's latest result (null:
+  // none yet), written before any result pushed later.
+  void SetLive(std::shared_ptr<const FrameResult> latest);
   // Called by the hub with its lock held; the hub then calls Pump() and Unpin() without it.
   void PushPinned(std::shared_ptr<const v1::FrameResult> result);
   // Called by the hub with its lock held: write what is buffered, then end with `status`.
@@ -46,6 +50,9 @@ class WatchSessionReactor final
  private:
   WatchHub* const hub_;
   const SessionKey key_;
+  // The live event is due: set by SetLive, cleared when its write starts.
+  bool live_due_ ABSL_GUARDED_BY(mu_) = false;
+  std::shared_ptr<const FrameResult> live_latest_ ABSL_GUARDED_BY(mu_);
   WatchBuffer<v1::FrameResult> buffer_ ABSL_GUARDED_BY(mu_);
   v1::WatchEvent event_;  // the write in flight; owned by the writer while writing_
   bool writing_ ABSL_GUARDED_BY(mu_) = false;

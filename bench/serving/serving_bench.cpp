@@ -14,15 +14,23 @@
 // whose OpenMP threads spin makes almost none; see openmp_pools.h). Server points also report
 // the CPU time the client's session threads spent per frame (serialising, sending, reading and
 // parsing over gRPC) and their share of the machine's cores: the client runs on the cores the
-// network uses, so that share is taken from the server's throughput.
+// network uses, so that share is taken from the server's throughput; and the whole process's CPU
+// time per frame (user + system, every thread's: a pool that spins shows there, and it moves far
+// less than wall time when other processes load the machine).
 // Every point gets a server of its own, and the bare loop and the model loading run on threads
 // that exit, so that only the pool of the thread running the network exists at a time
 // (openmp_pools.h: a second OpenMP pool makes the running one sleep at every barrier).
 // Prints one JSON object per line. Frames carry raw RGB at the model's content size, so image
-// decoding (measured by mambabev-bench-preprocess) is not part of the comparison; every frame is
-// made before its session's timed part starts, so making them is not either.
+// decoding (measured by mambabev-bench-preprocess) is not part of the comparison; or, with
+// --camera_size=WxH, a JPEG of that size per camera (quality 90), which the server decodes (at a
+// reduced scale where it fits) and resizes to the content size. Every frame is made before its
+// session's timed part starts, so making them is not part of it either.
+// --opencv_threads=1,0 runs every point once per OpenCV thread count (SetOpenCvThreads, as the
+// server's flag sets it), one after the other: the records say which, with the process's threads.
 #include <sys/resource.h>
 #include <time.h>
+
+#include <filesystem>
 
 #include <algorithm>
 #include <cstdio>
@@ -34,6 +42,8 @@
 #include <thread>
 #include <vector>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include "absl/flags/flag.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
@@ -52,6 +62,7 @@
 #include "server/grpc/mambabev_server.h"
 
 ABSL_FLAG(std::string, preset, "small", "model preset");
+ABSL_FLAG(std::string, config, "", "model config JSON file (overrides --preset; random weights)");
 ABSL_FLAG(std::string, sessions, "1,2,4,8", "concurrent sessions to measure, comma-separated");
 ABSL_FLAG(std::string, in_flight, "1,2",
           "frames each session keeps in flight, comma-separated (1: closed loop)");
@@ -59,6 +70,12 @@ ABSL_FLAG(int, frames, 16, "frames per session per measurement (after one warm-u
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(int, max_batch_size, 4, "the server's max_batch_size; bare batches 1..this (powers of 2)");
 ABSL_FLAG(int, repeats, 7, "bare-loop timed calls per batch size (median)");
+ABSL_FLAG(std::string, camera_size, "",
+          "WxH: each camera a JPEG of this size, decoded and resized by the server; empty: raw RGB "
+          "at the content size");
+ABSL_FLAG(std::string, opencv_threads, "1",
+          "OpenCV thread counts of the server points, comma-separated (each point once per count; "
+          "0: OpenCV's default)");
 
 namespace mambabev::bench {
 namespace {
@@ -71,6 +88,15 @@ long VoluntarySwitches() {
   struct rusage usage = {};
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_nvcsw;
+}
+
+// CPU time (user + system) of the whole process so far, ms: every thread's, a spinning pool's
+// included.
+double ProcessCpuMs() {
+  struct rusage usage = {};
+  getrusage(RUSAGE_SELF, &usage);
+  auto ms = [](const timeval& t) { return 1e3 * static_cast<double>(t.tv_sec) + 1e-3 * t.tv_usec; };
+  return ms(usage.ru_utime) + ms(usage.ru_stime);
 }
 
 // CPU time of the calling thread so far, ms.
@@ -90,11 +116,52 @@ double Percentile(std::vector<double> values, double q) {
 std::unique_ptr<server::MambaBevInferenceModel> LoadNetwork(ModelConfig* config) {
   server::ModelLoaderOptions loader;
   loader.preset = absl::GetFlag(FLAGS_preset);
+  loader.config_path = absl::GetFlag(FLAGS_config);
   server::LoadedModel loaded = server::LoadModel(loader).value();
   *config = loaded.config;
   server::MambaBevModelOptions options;
   options.intra_op_threads = absl::GetFlag(FLAGS_threads);
   return server::MambaBevInferenceModel::Create(std::move(loaded), options).value();
+}
+
+// Threads of this process now (OpenCV's TBB workers among them once started).
+int ProcessThreads() {
+  int threads = 0;
+  for (const auto& entry : std::filesystem::directory_iterator("/proc/self/task")) {
+    (void)entry;
+    ++threads;
+  }
+  return threads;
+}
+
+// Each camera of `frame` (raw RGB at the content size) as a quality-90 JPEG of width x height:
+// the texture scaled up (nearest pixel), the intrinsics those of the same pinhole at the new
+// size. Scaled by a loop of its own and encoded by libjpeg through cv::imencode, both serial, so
+// making frames starts no OpenCV pool threads.
+void ToJpegCameras(int width, int height, v1::Frame* frame) {
+  for (v1::Camera& camera : *frame->mutable_cameras()) {
+    const std::string& rgb = camera.data();
+    cv::Mat bgr(height, width, CV_8UC3);
+    for (int y = 0; y < height; ++y) {
+      const size_t row = static_cast<size_t>(y * camera.height() / height) * camera.width();
+      for (int x = 0; x < width; ++x) {
+        const auto* p = reinterpret_cast<const uchar*>(rgb.data()) +
+                        3 * (row + static_cast<size_t>(x * camera.width() / width));
+        bgr.at<cv::Vec3b>(y, x) = cv::Vec3b(p[2], p[1], p[0]);
+      }
+    }
+    std::vector<uchar> jpeg;
+    cv::imencode(".jpg", bgr, jpeg, {cv::IMWRITE_JPEG_QUALITY, 90});
+    camera.set_encoding(v1::IMAGE_ENCODING_JPEG);
+    camera.set_data(std::string(jpeg.begin(), jpeg.end()));
+    camera.set_width(width);
+    camera.set_height(height);
+    camera.clear_intrinsics();
+    const double f = width / 2.0;
+    for (double k : {f, 0.0, width / 2.0, 0.0, f, height / 2.0, 0.0, 0.0, 1.0}) {
+      camera.add_intrinsics(k);
+    }
+  }
 }
 
 v1::Frame Frame(const v1::ModelInfo& info, const std::string& session, int index) {
@@ -103,7 +170,13 @@ v1::Frame Frame(const v1::ModelInfo& info, const std::string& session, int index
   o.timestamp_us = 1'000'000 + int64_t{500'000} * index;
   o.start_of_scene = index == 0;
   o.seed = static_cast<uint32_t>(index);
-  return client::SyntheticFrame(info, o);
+  v1::Frame frame = client::SyntheticFrame(info, o);
+  const std::string size = absl::GetFlag(FLAGS_camera_size);
+  if (!size.empty()) {
+    const std::vector<std::string> wh = absl::StrSplit(size, 'x');
+    ToJpegCameras(std::stoi(wh.at(0)), std::stoi(wh.at(1)), &frame);
+  }
+  return frame;
 }
 
 using BareTable = std::vector<std::pair<int, double>>;  // (batch size, median ms per call)
@@ -230,10 +303,12 @@ void RunSession(client::MambaBevClient* client, const v1::ModelInfo& info,
 struct ServerPoint {
   int sessions = 0;
   int in_flight = 0;
+  int opencv_threads = 1;
   std::vector<FrameSample> frames;
   int errors = 0;
   double wall_s = 0;
   long switches = 0;
+  double process_cpu_ms = 0;
   double client_cpu_ms = 0;
 };
 
@@ -249,6 +324,7 @@ ServerPoint MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& i
   }
   if (warm->Block()) delete warm;
   const long switches_before = VoluntarySwitches();
+  const double cpu_before_ms = ProcessCpuMs();
   const absl::Time start = absl::Now();
   for (std::thread& t : threads) t.join();
   ServerPoint point;
@@ -256,6 +332,7 @@ ServerPoint MeasureServer(client::MambaBevClient* client, const v1::ModelInfo& i
   point.in_flight = in_flight;
   point.wall_s = absl::ToDoubleSeconds(absl::Now() - start);
   point.switches = VoluntarySwitches() - switches_before;
+  point.process_cpu_ms = ProcessCpuMs() - cpu_before_ms;
   for (const SessionRun& r : runs) {
     point.frames.insert(point.frames.end(), r.frames.begin(), r.frames.end());
     point.errors += r.errors;
@@ -288,20 +365,24 @@ void PrintServerPoint(const std::string& preset, const ServerPoint& p, const Bar
   const double batch = std::max(1.0, mean_batch);
   const double bare_fps = BareFpsAt(bare_ms, batch);
   std::printf("{\"bench\": \"server\", \"preset\": \"%s\", \"sessions\": %d, \"in_flight\": %d, "
-              "\"frames\": %zu, \"errors\": %d, \"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, "
+              "\"opencv_threads\": %d, \"process_threads\": %d, \"frames\": %zu, \"errors\": %d, "
+              "\"fps\": %.2f, \"p50_ms\": %.1f, \"p90_ms\": %.1f, "
               "\"p99_ms\": %.1f, \"mean_batch\": %.2f, \"queue_p50_ms\": %.2f, "
               "\"preprocess_p50_ms\": %.2f, \"inference_p50_ms\": %.2f, "
               "\"server_overhead_p50_ms\": %.2f, \"bare_fps_before\": %.2f, "
               "\"bare_fps_after\": %.2f, \"bare_fps_at_mean_batch\": %.2f, "
               "\"throughput_ratio\": %.3f, \"switches_per_frame\": %.1f, "
+              "\"process_cpu_ms_per_frame\": %.1f, "
               "\"client_cpu_ms_per_frame\": %.2f, \"client_cpu_share\": %.3f",
-              preset.c_str(), p.sessions, p.in_flight, p.frames.size(), p.errors, fps,
+              preset.c_str(), p.sessions, p.in_flight, p.opencv_threads, ProcessThreads(),
+              p.frames.size(), p.errors, fps,
               Percentile(latency, 0.5), Percentile(latency, 0.9), Percentile(latency, 0.99),
               mean_batch, Median(p.frames, &FrameSample::queue),
               Median(p.frames, &FrameSample::preprocess), Median(p.frames, &FrameSample::inference),
               Median(p.frames, &FrameSample::overhead), BareFpsAt(before, batch),
               BareFpsAt(after, batch), bare_fps, fps / bare_fps,
               p.frames.empty() ? 0.0 : static_cast<double>(p.switches) / n,
+              p.frames.empty() ? 0.0 : p.process_cpu_ms / n,
               p.frames.empty() ? 0.0 : p.client_cpu_ms / n,
               p.client_cpu_ms / (1e3 * p.wall_s * std::thread::hardware_concurrency()));
   if (p.sessions == 1 && p.in_flight == 1) {
@@ -341,6 +422,30 @@ ServedModel StartServer(int in_flight) {
   return served;
 }
 
+// One server point with `opencv_threads` (SetOpenCvThreads) between two runs of the bare loop;
+// prints its record.
+void RunPoint(server::InferenceModel& bare, const ModelConfig& config, int sessions, int in_flight,
+              int opencv_threads, int round) {
+  server::SetOpenCvThreads(opencv_threads).value();
+  // Its worker has no OpenMP pool until its first frame.
+  ServedModel served = StartServer(in_flight);
+  // The bare loop right before and right after each server point (once the server's worker,
+  // and with it its OpenMP pool, is gone): this machine's speed drifts by 10-20% within a
+  // minute, so each ratio compares neighbours in time.
+  auto bare_loop = [&](const char* when) {
+    return server::RunOnExitingThread(
+        [&] { return BareLoop(bare, config, served.info, round, when); });
+  };
+  const BareTable before = bare_loop("before");
+  ServerPoint point = MeasureServer(served.client.get(), served.info, sessions, in_flight, round);
+  point.opencv_threads = opencv_threads;
+  served.client.reset();
+  served.server->Shutdown(absl::Now() + absl::Seconds(5));
+  served.server.reset();
+  const BareTable after = bare_loop("after");
+  PrintServerPoint(config.name, point, before, after);
+}
+
 int Run() {
   ModelConfig config;
   std::unique_ptr<server::MambaBevInferenceModel> bare =
@@ -348,26 +453,13 @@ int Run() {
   int round = 0;
   const std::vector<std::string> counts = absl::StrSplit(absl::GetFlag(FLAGS_sessions), ',');
   const std::vector<std::string> windows = absl::StrSplit(absl::GetFlag(FLAGS_in_flight), ',');
+  const std::vector<std::string> opencv = absl::StrSplit(absl::GetFlag(FLAGS_opencv_threads), ',');
   for (const std::string& window : windows) {
-    for (const std::string& text : counts) {
-      // Its worker has no OpenMP pool until its first frame.
-      ServedModel served = StartServer(std::stoi(window));
-      // The bare loop right before and right after each server point (once the server's worker,
-      // and with it its OpenMP pool, is gone): this machine's speed drifts by 10-20% within a
-      // minute, so each ratio compares neighbours in time.
-      auto bare_loop = [&](const char* when) {
-        return server::RunOnExitingThread(
-            [&] { return BareLoop(*bare, config, served.info, round, when); });
-      };
-      const BareTable before = bare_loop("before");
-      const ServerPoint point = MeasureServer(served.client.get(), served.info, std::stoi(text),
-                                              std::stoi(window), round);
-      served.client.reset();
-      served.server->Shutdown(absl::Now() + absl::Seconds(5));
-      served.server.reset();
-      const BareTable after = bare_loop("after");
-      PrintServerPoint(config.name, point, before, after);
-      ++round;
+    for (const std::string& sessions : counts) {
+      for (const std::string& opencv_threads : opencv) {
+        RunPoint(*bare, config, std::stoi(sessions), std::stoi(window), std::stoi(opencv_threads),
+                 round++);
+      }
     }
   }
   return 0;

@@ -12,7 +12,9 @@
 //      ego2img = [K' 0; 0 1] * inv(cam_to_ego), a 4 x 4 matrix (ego metres -> resized pixels).
 //
 // Threading: immutable after Create; Run() may be called from many threads at once (each call
-// uses its own buffers). Run() is CPU-heavy: call it on the preprocessing pool.
+// uses its own buffers). Run() is CPU-heavy: call it on the preprocessing pool. Its resize runs
+// on the calling thread once SetOpenCvThreads(1) has been called, otherwise partly on OpenCV's
+// own pool.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -76,10 +78,10 @@ int ReducedDecodeFactor(int source_width, int source_height, int target_width, i
 
 // Bounds OpenCV's own thread pool (TBB in Debian's build), on which cv::resize runs its parallel
 // loops beside the inference worker's OpenMP pool. `threads` 1: every OpenCV call runs on its
-// calling thread (a preprocessing thread), so the pool's threads are the process's only image
-// threads; N > 1: up to N threads per call; 0: OpenCV's default (one per core). Process-wide; call
-// before the first frame. Returns the thread count OpenCV then reports (cv::getNumThreads()).
-// INVALID_ARGUMENT for a negative count.
+// calling thread (a preprocessing thread), so the preprocessing pool's threads are the only ones
+// decoding and resizing; N > 1: up to N threads per call; 0: OpenCV's default (one per core).
+// Process-wide; call before the first frame. Returns the thread count OpenCV then reports
+// (cv::getNumThreads()). INVALID_ARGUMENT for a negative count.
 absl::StatusOr<int> SetOpenCvThreads(int threads);
 
 }  // namespace mambabev::server

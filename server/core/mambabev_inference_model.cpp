@@ -134,6 +134,9 @@ absl::StatusOr<std::vector<ModelResult>> MambaBevInferenceModel::Run(
       results[i].future_step_us = future_step_us;
     }
     return results;
+  } catch (const c10::Error& e) {
+    // Without LibTorch's backtrace: the message goes to clients and into the log.
+    return absl::InternalError(absl::StrCat("model forward failed: ", e.what_without_backtrace()));
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("model forward failed: ", e.what()));
   }

@@ -1,6 +1,8 @@
 #include "server/core/model_loader.h"
 
 #include <gtest/gtest.h>
+
+#include "absl/strings/match.h"
 #include <torch/torch.h>
 
 #include <unistd.h>
@@ -239,6 +241,24 @@ TEST(MambaBevInferenceModel, StateLocationPlacesTheKeptMapsAndChangesNoResult) {
   EXPECT_TRUE(torch::equal(a2.bev, b2.bev));
   EXPECT_TRUE(torch::equal(a2.detections.boxes, b2.detections.boxes));
   EXPECT_FALSE(torch::equal(a2.bev, a.bev));  // history changed the map
+}
+
+// A LibTorch error in the forward pass fails the batch INTERNAL with LibTorch's message and
+// without its backtrace (the message reaches clients and the log).
+TEST(MambaBevInferenceModel, AForwardFailureIsInternalWithoutLibTorchsBacktrace) {
+  ModelLoaderOptions o;
+  o.preset = "small";
+  const ModelConfig config = LoadModel(o).value().config;
+  auto model = MambaBevInferenceModel::Create(LoadModel(o).value(), {1, "cpu"}).value();
+  ModelSample sample;
+  sample.images = torch::zeros({config.num_cameras, 3, config.image_height, config.image_width});
+  sample.ego2img = torch::eye(4).expand({config.num_cameras + 1, 4, 4}).clone();  // one too many
+  const absl::StatusOr<std::vector<ModelResult>> failed = model->Run({sample});
+  ASSERT_EQ(failed.status().code(), absl::StatusCode::kInternal);
+  EXPECT_TRUE(absl::StartsWith(failed.status().message(), "model forward failed: "))
+      << failed.status();
+  EXPECT_EQ(failed.status().message().find("Exception raised from"), absl::string_view::npos)
+      << failed.status();
 }
 
 }  // namespace

@@ -88,7 +88,7 @@ add_library(core_testing_sanitized STATIC ${root}/server/core/testing/fake_model
 target_link_libraries(core_testing_sanitized PUBLIC core_sanitized)
 target_precompile_headers(core_testing_sanitized REUSE_FROM core_sanitized)
 
-foreach(test session_store_test batcher_test frame_validator_test)
+foreach(test session_store_test batcher_test batcher_log_test frame_validator_test)
   add_executable(${test} ${root}/server/core/${test}.cpp ${test_objects})
   target_link_libraries(${test} PRIVATE core_testing_sanitized GTest::gtest GTest::gtest_main dl)
   target_precompile_headers(${test} REUSE_FROM core_sanitized)

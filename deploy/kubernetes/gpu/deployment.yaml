@@ -63,6 +63,8 @@ spec:
           args:
             - --listen=0.0.0.0:50051
             - --metrics_listen=0.0.0.0:9464
+            # One JSON object per line for the cluster's log shipper (docs/operations.md, Logs).
+            - --log_format=json
             - --preset=base
             - --weights=/models/mambabev-base.safetensors
             - --device=cuda

@@ -282,9 +282,11 @@ bool IsBrokenStream(const absl::Status& status, const std::optional<int64_t>& re
       return true;
     case absl::StatusCode::kUnknown:
     case absl::StatusCode::kInternal:
-      // gRPC's names for an HTTP/2 stream that was reset or removed under the call.
+      // gRPC's names for an HTTP/2 stream that was reset or removed under the call, or that a
+      // proxy ended without the server's status (HAProxy, when the replica died).
       return absl::StrContains(status.message(), "Stream removed") ||
-             absl::StrContains(status.message(), "RST_STREAM");
+             absl::StrContains(status.message(), "RST_STREAM") ||
+             absl::StrContains(status.message(), "No status received");
     case absl::StatusCode::kResourceExhausted:
       return retry_hint.has_value();  // the server's stream limit
     default:

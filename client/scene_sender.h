@@ -8,8 +8,9 @@
 //
 // Recovery rules (docs/clients.md "Recovery"):
 // - A stream that ends with a broken-stream status (IsBrokenStream: UNAVAILABLE; UNKNOWN or
-//   INTERNAL from a reset HTTP/2 stream, as a proxy reports a dead backend; CANCELLED, which this
-//   client never asks for; RESOURCE_EXHAUSTED with the server's retry hint) is opened again after
+//   INTERNAL from a reset HTTP/2 stream or one that ended without the server's status, as a
+//   proxy reports a dead backend; CANCELLED, which this client never asks for;
+//   RESOURCE_EXHAUSTED with the server's retry hint) is opened again after
 //   RetryBackoffMs(ClientOptions::stream_retry, ...), with the hint as a floor. Before each
 //   stream the channel must connect within ClientOptions::connect_timeout_ms, or the attempt
 //   fails UNAVAILABLE (a refused or unreachable proxy never hangs the scene).

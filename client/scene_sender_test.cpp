@@ -244,6 +244,7 @@ TEST(SceneSenderOptionsTest, StreamRetryAndConnectTimeoutAreValidated) {
 TEST(IsBrokenStreamTest, TransportResetsAndUnavailableAreBrokenApplicationErrorsAreNot) {
   EXPECT_TRUE(IsBrokenStream(absl::UnavailableError("connection reset"), std::nullopt));
   EXPECT_TRUE(IsBrokenStream(absl::UnknownError("Stream removed"), std::nullopt));
+  EXPECT_TRUE(IsBrokenStream(absl::UnknownError("No status received"), std::nullopt));
   EXPECT_TRUE(IsBrokenStream(absl::InternalError("Received RST_STREAM with error code 2"),
                              std::nullopt));
   EXPECT_TRUE(IsBrokenStream(absl::CancelledError("Cancelled"), std::nullopt));

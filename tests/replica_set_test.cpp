@@ -5,13 +5,17 @@
 // that only the hash keeps together) and one streams with the Python client; the replicas'
 // own /metrics then show that each session's frames all ran on one replica, and that the
 // sessions spread over more than one.
+// Failover: a replica killed (SIGKILL) while eight sessions stream through client::SceneSender;
+// every frame ends with one result, the killed replica's sessions restart on the survivors.
 #include <gtest/gtest.h>
 
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <memory>
 #include <set>
@@ -24,7 +28,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
+#include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
+#include "client/scene_sender.h"
 #include "client/scene_stream.h"
 #include "tests/server_process.h"
 #include "tests/shell.h"
@@ -189,34 +195,58 @@ SessionOutcome SendThroughProxy(int proxy_port, const v1::ModelInfo& info,
   return outcome;
 }
 
-TEST(ReplicaSetTest, ASessionStaysOnOneReplicaThroughHaproxyAndSessionsSpread) {
+// kReplicas build/bin/mambabev-server processes (small preset, one thread each) behind one
+// haproxy running the loopback config, once HAProxy's health checks have put every replica in.
+struct ReplicaSet {
   std::vector<std::unique_ptr<testing::ServerProcess>> processes;
   std::vector<Replica> replicas;
-  for (int i = 0; i < kReplicas; ++i) {
-    auto process = std::make_unique<testing::ServerProcess>();
-    Replica r;
-    r.id = absl::StrCat("replica", i);
-    r.grpc_port = process->Start({"--metrics_listen=127.0.0.1:0", "--preset=small", "--threads=1",
-                                  "--preprocess_threads=1", "--max_session_fps=0",
-                                  "--server_id=" + r.id});
-    ASSERT_GT(r.grpc_port, 0) << process->log();
-    r.metrics_port = process->metrics_port();
-    ASSERT_GT(r.metrics_port, 0) << process->log();
-    replicas.push_back(r);
-    processes.push_back(std::move(process));
-  }
-  const int proxy_port = FreePort();
-  const int stats_port = FreePort();
-  const std::string config = LoopbackConfig(proxy_port, stats_port, replicas);
-  ASSERT_FALSE(config.empty()) << "deploy/haproxy/haproxy.cfg lost its bind or server-template line";
   HaproxyProcess haproxy;
-  ASSERT_TRUE(haproxy.Start(config)) << haproxy.log();
-  // Each replica turns SERVING once its model is loaded; HAProxy's /ready checks then put it in.
-  const absl::Time deadline = absl::Now() + absl::Seconds(90);
-  while (BackendsUp(stats_port) < kReplicas && absl::Now() < deadline) {
-    absl::SleepFor(absl::Milliseconds(200));
+  int proxy_port = 0;
+  int stats_port = 0;
+
+  // Fails the calling test (ASSERT) when a process does not come up.
+  void Start() {
+    for (int i = 0; i < kReplicas; ++i) {
+      auto process = std::make_unique<testing::ServerProcess>();
+      Replica r;
+      r.id = absl::StrCat("replica", i);
+      r.grpc_port = process->Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
+                                    "--threads=1", "--preprocess_threads=1",
+                                    "--max_session_fps=0", "--server_id=" + r.id});
+      ASSERT_GT(r.grpc_port, 0) << process->log();
+      r.metrics_port = process->metrics_port();
+      ASSERT_GT(r.metrics_port, 0) << process->log();
+      replicas.push_back(r);
+      processes.push_back(std::move(process));
+    }
+    proxy_port = FreePort();
+    stats_port = FreePort();
+    const std::string config = LoopbackConfig(proxy_port, stats_port, replicas);
+    ASSERT_FALSE(config.empty())
+        << "deploy/haproxy/haproxy.cfg lost its bind or server-template line";
+    ASSERT_TRUE(haproxy.Start(config)) << haproxy.log();
+    // Each replica turns SERVING once its model is loaded; HAProxy's /ready checks then put it in.
+    const absl::Time deadline = absl::Now() + absl::Seconds(90);
+    while (BackendsUp(stats_port) < kReplicas && absl::Now() < deadline) {
+      absl::SleepFor(absl::Milliseconds(200));
+    }
+    ASSERT_EQ(BackendsUp(stats_port), kReplicas) << haproxy.log();
   }
-  ASSERT_EQ(BackendsUp(stats_port), kReplicas) << haproxy.log();
+
+  int IndexOf(const std::string& id) const {
+    for (int i = 0; i < kReplicas; ++i) {
+      if (replicas[i].id == id) return i;
+    }
+    return -1;
+  }
+};
+
+TEST(ReplicaSetTest, ASessionStaysOnOneReplicaThroughHaproxyAndSessionsSpread) {
+  ReplicaSet set;
+  ASSERT_NO_FATAL_FAILURE(set.Start());
+  const std::vector<Replica>& replicas = set.replicas;
+  const int proxy_port = set.proxy_port;
+  HaproxyProcess& haproxy = set.haproxy;
 
   std::unique_ptr<client::MambaBevClient> probe = testing::ConnectTo(proxy_port);
   const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
@@ -268,6 +298,126 @@ TEST(ReplicaSetTest, ASessionStaysOnOneReplicaThroughHaproxyAndSessionsSpread) {
   EXPECT_EQ(refused, 0);
   EXPECT_EQ(frames, (kSessions + 1) * kFrames);
   EXPECT_EQ(python_replicas, 1);
+}
+
+// Failover: what each session of the kill test saw, through client::SceneSender.
+struct FailoverSession {
+  std::vector<v1::FrameResult> results;  // in the order the sender gave them
+  std::vector<int64_t> indices;          // the frame index of each
+  client::SceneCounts counts;
+  absl::Status status;
+  absl::Time first_after_kill;  // when frame kFramesBeforeKill's result arrived
+};
+
+constexpr int kFailoverFrames = 16;
+// Frames every session has answered before the kill; the frames after it wait for the kill.
+constexpr int kFramesBeforeKill = 4;
+
+// Streams kFailoverFrames frames of `session` with SceneSender. Frame kFramesBeforeKill is given
+// only once `killed` is notified; `answered_before_kill` counts the sessions whose frame
+// kFramesBeforeKill - 1 has its result (`out` may be read then, up to that result).
+void StreamAcrossKill(int proxy_port, const v1::ModelInfo& info, const std::string& session,
+                      absl::Notification* killed, std::atomic<int>* answered_before_kill,
+                      FailoverSession* out) {
+  std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(proxy_port);
+  client::SceneSender sender(client.get(), session);
+  out->status = sender.Run(
+      [&](int64_t i) -> std::optional<v1::Frame> {
+        if (i >= kFailoverFrames) return std::nullopt;
+        if (i == kFramesBeforeKill) killed->WaitForNotification();
+        return testing::SceneFrame(info, session, static_cast<int>(i), i == 0);
+      },
+      [&](int64_t i, const v1::FrameResult& r) {
+        out->indices.push_back(i);
+        out->results.push_back(r);
+        if (i == kFramesBeforeKill - 1) answered_before_kill->fetch_add(1);
+        if (i == kFramesBeforeKill) out->first_after_kill = absl::Now();
+      });
+  out->counts = sender.counts();
+}
+
+// kill -9 of the replica that holds the most sessions while 8 sessions stream through HAProxy:
+// every session finishes with every frame answered once, in order; the killed replica's sessions
+// restart on another replica (one frame without history), the others never lose history.
+TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
+  ReplicaSet set;
+  ASSERT_NO_FATAL_FAILURE(set.Start());
+  std::unique_ptr<client::MambaBevClient> probe = testing::ConnectTo(set.proxy_port);
+  const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
+  ASSERT_TRUE(info.ok()) << info.status();
+
+  absl::Notification killed;
+  std::atomic<int> answered_before_kill{0};
+  std::vector<FailoverSession> sessions(kSessions);
+  std::vector<std::thread> threads;
+  for (int s = 0; s < kSessions; ++s) {
+    threads.emplace_back([&, s] {
+      StreamAcrossKill(set.proxy_port, *info, absl::StrCat("failover-", s), &killed,
+                       &answered_before_kill, &sessions[s]);
+    });
+  }
+  const absl::Time deadline = absl::Now() + absl::Seconds(60);
+  while (answered_before_kill.load() < kSessions && absl::Now() < deadline) {
+    absl::SleepFor(absl::Milliseconds(20));
+  }
+  const bool all_answered = answered_before_kill.load() == kSessions;
+  // The replica of each session before the kill, from its early results.
+  std::map<std::string, int> sessions_on;
+  std::vector<std::string> before(kSessions);
+  for (int s = 0; s < kSessions && all_answered; ++s) {
+    before[s] = sessions[s].results.back().server_id();
+    ++sessions_on[before[s]];
+  }
+  std::string victim;
+  for (const auto& [id, count] : sessions_on) {
+    if (victim.empty() || count > sessions_on[victim]) victim = id;
+  }
+  const int victim_index = set.IndexOf(victim);
+  const absl::Time kill_time = absl::Now();
+  if (victim_index >= 0) {
+    EXPECT_EQ(set.processes[victim_index]->Stop(SIGKILL, absl::Seconds(10)), 128 + SIGKILL);
+  }
+  killed.Notify();
+  for (std::thread& t : threads) t.join();
+  ASSERT_TRUE(all_answered) << set.haproxy.log();
+  ASSERT_GE(victim_index, 0);
+
+  int restarted = 0;
+  for (int s = 0; s < kSessions; ++s) {
+    const FailoverSession& o = sessions[s];
+    const std::string name = absl::StrCat("failover-", s, " (on ", before[s], ")");
+    EXPECT_TRUE(o.status.ok()) << name << ": " << o.status;
+    // Exactly one final result per frame, in frame order.
+    std::vector<int64_t> expected(kFailoverFrames);
+    for (int i = 0; i < kFailoverFrames; ++i) expected[i] = i;
+    EXPECT_EQ(o.indices, expected) << name;
+    EXPECT_EQ(o.counts.frames, kFailoverFrames) << name;
+    EXPECT_EQ(o.counts.ok + o.counts.failed, o.counts.frames) << name;
+    // No replica ran these frames before: none can be refused as already seen.
+    EXPECT_EQ(o.counts.ok, kFailoverFrames) << name;
+    for (const v1::FrameResult& r : o.results) {
+      EXPECT_EQ(r.status().code(), 0) << name << ": " << r.status().message();
+    }
+    // What the kill cost the session (for docs/operations.md), not asserted: timing varies.
+    std::cout << name << ": " << o.counts.stream_restarts << " stream restarts, "
+              << o.counts.resent << " frames resent, frame " << kFramesBeforeKill << " answered "
+              << absl::ToInt64Milliseconds(o.first_after_kill - kill_time)
+              << " ms after the kill\n";
+    if (before[s] == victim) {
+      ++restarted;
+      EXPECT_GE(o.counts.stream_restarts, 1) << name;
+      EXPECT_EQ(o.counts.without_history, 1) << name;
+      EXPECT_FALSE(o.results[kFramesBeforeKill].used_history()) << name;
+      EXPECT_NE(o.results[kFramesBeforeKill].server_id(), victim) << name;
+      EXPECT_NE(o.results.back().server_id(), victim) << name;
+    } else {
+      EXPECT_EQ(o.counts.stream_restarts, 0) << name;
+      EXPECT_EQ(o.counts.without_history, 0) << name;
+      for (const v1::FrameResult& r : o.results) EXPECT_EQ(r.server_id(), before[s]) << name;
+    }
+  }
+  EXPECT_EQ(restarted, sessions_on[victim]);
+  EXPECT_GE(restarted, 1);
 }
 
 }  // namespace

@@ -46,8 +46,10 @@ ABSL_FLAG(bool, realtime, false,
           "stream: send each frame at its scene timestamp (frame k at start + ts_k - ts_0) "
           "instead of as fast as the stream takes them");
 ABSL_FLAG(int, attempts, 4,
-          "attempts per call on UNAVAILABLE / RESOURCE_EXHAUSTED with a retry hint (stream: "
-          "StreamScene calls when the server's stream limit refuses one)");
+          "attempts per unary call on UNAVAILABLE / RESOURCE_EXHAUSTED with a retry hint");
+ABSL_FLAG(int, stream_attempts, 8,
+          "stream: StreamScene calls in a row without an OK result before the scene gives up "
+          "(a broken or refused stream is reopened with backoff)");
 
 namespace mambabev::client {
 namespace {
@@ -59,7 +61,7 @@ constexpr char kUsage[] =
     "                           [--score_threshold=S] [--max_detections=K] [--global]\n"
     "  mambabev-client stream   --server=HOST:PORT --scene=DIR --out=DIR [--session=ID] [--video]\n"
     "                           [--score_threshold=S] [--max_detections=K] [--forecasts] [--plan]\n"
-    "                           [--realtime]\n"
+    "                           [--realtime] [--stream_attempts=N]\n"
     "    The MambaBEV service's calls, printing JSON; each command takes the connection flags\n"
     "    (--server, --timeout_ms, --tls*, --token_file, --tenant) and --attempts.\n";
 
@@ -67,6 +69,7 @@ constexpr char kUsage[] =
 CommandSpec Spec(const std::string& command) {
   CommandSpec spec{absl::StrCat("mambabev-client ", command), kUsage, ConnectionFlagNames(), {}};
   spec.flags.push_back("attempts");
+  spec.flags.push_back("stream_attempts");
   const std::vector<std::string> own =
       command == "sessions" ? std::vector<std::string>{"session", "end"}
       : command == "detect"
@@ -165,6 +168,7 @@ int Run(const std::vector<std::string>& args) {
   }
   ClientOptions options = *std::move(connection);
   options.retry.max_attempts = absl::GetFlag(FLAGS_attempts);
+  options.stream_retry.max_attempts = absl::GetFlag(FLAGS_stream_attempts);
   absl::StatusOr<std::unique_ptr<MambaBevClient>> client = MambaBevClient::Create(options);
   if (!client.ok()) {
     std::fprintf(stderr, "mambabev-client: %s\n", client.status().ToString().c_str());

@@ -155,7 +155,7 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
     EXPECT_LE(times->server_ms, times->client_ms + 0.1) << lines[i];  // 0.1: the printed rounding
     EXPECT_NEAR(times->wait_ms, times->client_ms - times->server_ms, 0.15) << lines[i];
   }
-  EXPECT_NE(lines[3].find("3 results (3 OK), 1 stream call, stream OK; server mean "),
+  EXPECT_NE(lines[3].find("3 results (3 OK, 0 failed, 0 without history), 1 stream call, stream OK; server mean "),
             std::string::npos)
       << lines[3];
   EXPECT_NE(lines[3].find(", client mean "), std::string::npos) << lines[3];
@@ -314,7 +314,7 @@ TEST_F(SceneClientsTest, StreamStopsOnAFrameOverTheMessageSizeLimitWithoutResend
   const absl::Duration took = absl::Now() - start;
   EXPECT_EQ(run.exit_code, 1) << run.stdout_text;
   EXPECT_LT(took, absl::Seconds(20)) << run.stdout_text;
-  EXPECT_NE(run.stdout_text.find("0 results (0 OK), 1 stream call, stream RESOURCE_EXHAUSTED"),
+  EXPECT_NE(run.stdout_text.find("3 results (0 OK, 3 failed, 0 without history), 1 stream call, stream RESOURCE_EXHAUSTED"),
             std::string::npos)
       << run.stdout_text;
   EXPECT_NE(run.stdout_text.find("the server's --max_message_bytes"), std::string::npos)
@@ -385,7 +385,7 @@ TEST_F(SceneClientsTest, StreamRefusedByTheStreamLimitIsReopenedAfterTheHint) {
   EXPECT_EQ(exit_code, 0) << text;
   EXPECT_GE(reopenings, 1) << text;
   EXPECT_NE(text.find("stream refused (RESOURCE_EXHAUSTED"), std::string::npos) << text;
-  EXPECT_NE(text.find("3 results (3 OK), " + std::to_string(reopenings + 1) +
+  EXPECT_NE(text.find("3 results (3 OK, 0 failed, 0 without history), " + std::to_string(reopenings + 1) +
                       " stream calls, stream OK"),
             std::string::npos)
       << text;

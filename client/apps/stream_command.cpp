@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <condition_variable>
-#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -20,7 +18,7 @@
 #include "client/scene/e2e_predictions_writer.h"
 #include "client/scene/scene_frames.h"
 #include "client/scene/submission.h"
-#include "client/scene_stream.h"
+#include "client/scene_sender.h"
 #include "scene/scene_io.h"
 
 namespace mambabev::client {
@@ -145,156 +143,97 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   const std::string session =
       options.session_id.empty() ? SessionIdFromName(scene->name) : options.session_id;
   const int n = static_cast<int>(scene->frames.size());
-  const int max_streams = client->options().retry.max_attempts;
+  const int max_streams = client->options().stream_retry.max_attempts;
 
-  // Per frame, set by the writer: when it was queued for sending, and its size on the wire.
+  // Per frame, set by the source: when it was queued for sending, and its size on the wire.
   struct Sent {
     Clock::time_point queued;
     size_t bytes = 0;
   };
   std::vector<Sent> sent(n);
+  std::mutex mu;  // guards `sent` and `source_error`
   SubmissionBuilder submission;
   E2ePredictionsBuilder e2e;
   Series server_ms, client_ms, wait_ms;
-  int received = 0, ok = 0, streams = 0;
-  int frames_sent = 0;  // the frames [0, frames_sent) have a `sent` entry
-  std::string send_error;
-  absl::Status finish;
-  std::optional<int64_t> retry_delay_ms;
-  bool restart_next = false;
-  // One StreamScene call per pass; a stream refused by the server's stream limit (a retry hint) is
-  // opened again for the frames without a result, at most `max_streams` calls in all.
-  for (;;) {
-    ++streams;
-    const int first = received;
-    SceneStream stream(client, session);
-    std::mutex mu;
-    std::condition_variable changed;
-    struct Arrival {
-      v1::FrameResult result;
-      Clock::time_point at;
-    };
-    std::deque<Arrival> arrivals;
-    bool reads_done = false;
-    std::thread writer([&] {
-      const Clock::time_point t0 = Clock::now();
-      for (int i = first; i < n; ++i) {
-        if (options.realtime) {
-          // Frame i at t0 + (ts_i - ts_first): the scene's own pace.
-          const Clock::time_point due =
-              t0 + std::chrono::microseconds(scene->frames[i].timestamp_us -
-                                             scene->frames[first].timestamp_us);
-          std::unique_lock<std::mutex> lock(mu);
-          if (changed.wait_until(lock, due, [&] { return reads_done; })) break;
-        }
-        absl::StatusOr<v1::Frame> frame = SceneFrameToWire(scene->frames[i], options.scene_dir);
-        if (!frame.ok()) {
-          std::lock_guard<std::mutex> lock(mu);
-          send_error = frame.status().ToString();
-          break;
-        }
-        frame->set_start_of_scene(i == 0 || (i == first && restart_next));
-        frame->mutable_options()->set_score_threshold(options.score_threshold);
-        frame->mutable_options()->set_max_detections(options.max_detections);
-        frame->mutable_options()->set_want_forecasts(options.forecasts);
-        frame->mutable_options()->set_want_plan(options.plan);
-        {
-          std::lock_guard<std::mutex> lock(mu);
-          sent[i] = {Clock::now(), frame->ByteSizeLong()};
-          frames_sent = std::max(frames_sent, i + 1);
-        }
-        if (!stream.Send(*std::move(frame))) break;
-      }
-      stream.CloseSend();
-    });
-    // Reads and timestamps results as they arrive, so that drawing a result (below) does not
-    // count in the next one's latency.
-    std::thread reader([&] {
-      v1::FrameResult result;
-      while (stream.Read(&result)) {
-        const Clock::time_point at = Clock::now();
-        {
-          std::lock_guard<std::mutex> lock(mu);
-          arrivals.push_back({std::move(result), at});
-        }
-        changed.notify_all();
-        result.Clear();
-      }
-      {
-        std::lock_guard<std::mutex> lock(mu);
-        reads_done = true;
-      }
-      changed.notify_all();
-    });
-
-    for (;;) {
-      Arrival arrival;
-      Sent frame_sent;
-      const int i = received;
-      {
-        std::unique_lock<std::mutex> lock(mu);
-        changed.wait(lock, [&] { return !arrivals.empty() || reads_done; });
-        if (arrivals.empty()) break;
-        arrival = std::move(arrivals.front());
-        arrivals.pop_front();
-        if (i < n) frame_sent = sent[i];
-      }
-      ++received;
-      if (i >= n) continue;  // a result without a frame: ignored, the stream is drained
-      const v1::FrameResult& result = arrival.result;
-      const double round_trip_ms = Ms(arrival.at - frame_sent.queued);
-      out << ResultLine(i, result, round_trip_ms) << std::endl;
-      jsonl << ResultJson(result) << "\n";
-      const Frame& frame = scene->frames[i];
-      if (result.status().code() == 0) {
-        ++ok;
-        const double server = result.timings().total_us() / 1e3;
-        server_ms.Add(server);
-        client_ms.Add(round_trip_ms);
-        wait_ms.Add(std::max(0.0, round_trip_ms - server));
-        submission.Add(frame.sample_token, frame.ego_pose, result);
-        e2e.Add(frame.sample_token, result);
-      } else {
-        submission.AddEmpty(frame.sample_token);
-        e2e.Add(frame.sample_token, v1::FrameResult());
-      }
-      const std::vector<v1::Detection> detections(result.detections().begin(),
-                                                  result.detections().end());
-      std::vector<BevBox> boxes, truth;
-      for (const v1::Detection& d : detections) boxes.push_back(BevBoxFromDetection(d));
-      if (frame.ground_truth) {
-        for (const GroundTruthBox& b : frame.ground_truth->boxes) {
-          truth.push_back(BevBoxFromGroundTruth(b));
-        }
-      }
-      const cv::Mat bev = RenderBev(
-          boxes, truth, absl::StrFormat("%s  frame %d  %d detections", scene->name, i, boxes.size()),
-          options.bev, BevTrajectoriesFromResult(result));
-      const std::string stem = absl::StrFormat("%06d", i);
-      const bool written =
-          cv::imwrite((out_dir / "bev" / (stem + ".png")).string(), bev) &&
-          cv::imwrite((out_dir / "cameras" / (stem + ".jpg")).string(),
-                      RenderCameraMosaic(frame.cameras, ReadImages(frame, options.scene_dir),
-                                         detections, options.mosaic),
-                      {cv::IMWRITE_JPEG_QUALITY, 90});
-      if (!written) err << "mambabev-client stream: cannot write the pictures of frame " << i << "\n";
-      if (video.isOpened()) video.write(bev);
+  std::string source_error;
+  const Clock::time_point t0 = Clock::now();
+  // Frame i, at t0 + (ts_i - ts_0) with `realtime`. A frame that cannot be read ends the scene.
+  auto source = [&](int64_t i) -> std::optional<v1::Frame> {
+    if (i >= n) return std::nullopt;
+    if (options.realtime) {
+      std::this_thread::sleep_until(t0 + std::chrono::microseconds(
+                                             scene->frames[i].timestamp_us -
+                                             scene->frames.front().timestamp_us));
     }
-    reader.join();
-    writer.join();
-    received = std::min(received, n);
-    restart_next = stream.restart_pending();
-    finish = stream.Finish();
-    retry_delay_ms = stream.retry_delay_ms();
-    if (finish.ok() || !retry_delay_ms.has_value() || received >= n || !send_error.empty() ||
-        streams >= max_streams) {
-      break;
+    absl::StatusOr<v1::Frame> frame = SceneFrameToWire(scene->frames[i], options.scene_dir);
+    std::lock_guard<std::mutex> lock(mu);
+    if (!frame.ok()) {
+      source_error = frame.status().ToString();
+      return std::nullopt;
     }
-    const int64_t wait = RetryBackoffMs(client->options().retry, streams, *retry_delay_ms);
-    err << "mambabev-client stream: stream refused (" << finish << "); reopening it in " << wait
-        << " ms (call " << streams + 1 << " of at most " << max_streams << ")" << std::endl;
-    std::this_thread::sleep_for(std::chrono::milliseconds(wait));
-  }
+    frame->set_start_of_scene(i == 0);
+    frame->mutable_options()->set_score_threshold(options.score_threshold);
+    frame->mutable_options()->set_max_detections(options.max_detections);
+    frame->mutable_options()->set_want_forecasts(options.forecasts);
+    frame->mutable_options()->set_want_plan(options.plan);
+    sent[i] = {Clock::now(), frame->ByteSizeLong()};
+    return *std::move(frame);
+  };
+  int received = 0;
+  auto sink = [&](int64_t index, const v1::FrameResult& result) {
+    const int i = static_cast<int>(index);
+    Sent frame_sent;
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      frame_sent = sent[i];
+    }
+    received = i + 1;
+    const double round_trip_ms = Ms(Clock::now() - frame_sent.queued);
+    out << ResultLine(i, result, round_trip_ms) << std::endl;
+    jsonl << ResultJson(result) << "\n";
+    const Frame& frame = scene->frames[i];
+    if (result.status().code() == 0) {
+      const double server = result.timings().total_us() / 1e3;
+      server_ms.Add(server);
+      client_ms.Add(round_trip_ms);
+      wait_ms.Add(std::max(0.0, round_trip_ms - server));
+      submission.Add(frame.sample_token, frame.ego_pose, result);
+      e2e.Add(frame.sample_token, result);
+    } else {
+      submission.AddEmpty(frame.sample_token);
+      e2e.Add(frame.sample_token, v1::FrameResult());
+    }
+    const std::vector<v1::Detection> detections(result.detections().begin(),
+                                                result.detections().end());
+    std::vector<BevBox> boxes, truth;
+    for (const v1::Detection& d : detections) boxes.push_back(BevBoxFromDetection(d));
+    if (frame.ground_truth) {
+      for (const GroundTruthBox& b : frame.ground_truth->boxes) {
+        truth.push_back(BevBoxFromGroundTruth(b));
+      }
+    }
+    const cv::Mat bev = RenderBev(
+        boxes, truth, absl::StrFormat("%s  frame %d  %d detections", scene->name, i, boxes.size()),
+        options.bev, BevTrajectoriesFromResult(result));
+    const std::string stem = absl::StrFormat("%06d", i);
+    const bool written =
+        cv::imwrite((out_dir / "bev" / (stem + ".png")).string(), bev) &&
+        cv::imwrite((out_dir / "cameras" / (stem + ".jpg")).string(),
+                    RenderCameraMosaic(frame.cameras, ReadImages(frame, options.scene_dir),
+                                       detections, options.mosaic),
+                    {cv::IMWRITE_JPEG_QUALITY, 90});
+    if (!written) err << "mambabev-client stream: cannot write the pictures of frame " << i << "\n";
+    if (video.isOpened()) video.write(bev);
+  };
+  auto on_restart = [&](int attempt, int64_t backoff_ms, const absl::Status& why) {
+    err << "mambabev-client stream: stream "
+        << (absl::IsResourceExhausted(why) ? "refused" : "broken") << " (" << why
+        << "); reopening it in " << backoff_ms << " ms (call " << attempt << " of at most "
+        << max_streams << " in a row without a result)" << std::endl;
+  };
+  SceneSender sender(client, session);
+  const absl::Status finish = sender.Run(source, sink, on_restart);
+  const SceneCounts& counts = sender.counts();
   for (int i = received; i < n; ++i) submission.AddEmpty(scene->frames[i].sample_token);
   jsonl.close();
   bool submission_ok = submission.Write((out_dir / "submission.json").string());
@@ -303,31 +242,37 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
   }
   if (video.isOpened()) video.release();
 
-  out << absl::StrFormat("%s: %d frames, %d results (%d OK), %d stream call%s, stream %s", session,
-                         n, received, ok, streams, streams == 1 ? "" : "s", finish.ToString());
-  if (ok > 0) {
+  const int64_t streams = counts.stream_restarts + 1;
+  out << absl::StrFormat(
+      "%s: %d frames, %d results (%d OK, %d failed, %d without history), %d stream call%s, "
+      "stream %s",
+      session, n, counts.frames, counts.ok, counts.failed, counts.without_history, streams,
+      streams == 1 ? "" : "s", finish.ToString());
+  if (counts.ok > 0) {
     out << absl::StrFormat("; server %s, client %s, wait %s", server_ms.Text(), client_ms.Text(),
                            wait_ms.Text());
   }
   out << "\n";
-  if (!send_error.empty()) err << "mambabev-client stream: " << send_error << "\n";
+  if (!source_error.empty()) err << "mambabev-client stream: " << source_error << "\n";
   if (!finish.ok()) err << "mambabev-client stream: " << finish << "\n";
-  if (absl::IsResourceExhausted(finish) && !retry_delay_ms.has_value() && received < frames_sent) {
-    // gRPC refused a message over a size limit: name the largest frame that has no result.
-    int largest = received;
-    for (int i = received; i < frames_sent; ++i) {
+  if (absl::IsResourceExhausted(finish) && counts.frames > 0) {
+    // gRPC refused a message over a size limit: name the largest frame it ended without a result.
+    const int last = static_cast<int>(counts.frames) - 1;
+    const int first = static_cast<int>(counts.ok);
+    int largest = first;
+    for (int i = first; i <= last; ++i) {
       if (sent[i].bytes > sent[largest].bytes) largest = i;
     }
     err << absl::StrFormat(
-        "mambabev-client stream: frames %d to %d have no result (frame %d is %d bytes); the "
-        "largest, frame %d, is %d bytes; not resent\n",
-        received, frames_sent - 1, received, sent[received].bytes, largest, sent[largest].bytes);
+        "mambabev-client stream: frames %d to %d have no result from the server (frame %d is %d "
+        "bytes); the largest, frame %d, is %d bytes; not resent\n",
+        first, last, first, sent[first].bytes, largest, sent[largest].bytes);
   }
   if (!submission_ok || !jsonl) {
     err << "mambabev-client stream: cannot write under " << options.out_dir << "\n";
     return 2;
   }
-  return ok == n && finish.ok() ? 0 : 1;
+  return counts.ok == n && finish.ok() && source_error.empty() ? 0 : 1;
 }
 
 }  // namespace mambabev::client

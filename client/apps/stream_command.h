@@ -22,11 +22,14 @@
 // the result's way back), then the batch size and the server's stages. The summary
 // line gives the mean and maximum of the three over the OK results.
 //
-// Stream-level RESOURCE_EXHAUSTED (scene_stream.h): refused by the server's stream limit (with a
-// retry hint), the stream is opened again after the hint for the frames without a result, at most
-// ClientOptions::retry.max_attempts calls in all (a line on `err` per reopening); a frame over a
-// size limit (no hint) ends the command with that error, naming the largest unanswered frame's
-// size, and nothing is resent.
+// Recovery (client/scene_sender.h): a broken stream (a replica died, a proxy reset the stream,
+// the server drained, or its stream limit refused the call) is opened again with backoff for the
+// frames without a result, at most ClientOptions::stream_retry.max_attempts calls in a row
+// without an OK result (a line on `err` per reopening); a frame of a session the replica does not
+// know is resent with start_of_scene. Every frame gets exactly one line. A frame over a size
+// limit ends the command with that error, naming the largest frame without a result, and
+// nothing is resent. The summary line counts the results (OK, failed, without history: OK
+// frames after the first that ran without the session's history) and the stream calls.
 //
 // Exit status: 0 when every frame got an OK result; 1 when some frame failed or the stream ended
 // early; 2 for an unreadable scene, an output directory that cannot be written, or forecasts /

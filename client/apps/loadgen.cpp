@@ -12,7 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/scene/scene_frames.h"
-#include "client/scene_stream.h"
+#include "client/scene_sender.h"
 #include "client/synthetic_frame.h"
 #include "scene/scene_io.h"
 
@@ -82,53 +82,42 @@ class FrameSource {
 struct SessionRun {
   std::mutex mu;
   std::condition_variable answered;
-  std::vector<Clock::time_point> sent_at;
+  std::vector<Clock::time_point> sent_at;  // by frame index
   int64_t received = 0;
-  bool reader_done = false;
   SessionTally tally;
 };
 
 void RunSession(MambaBevClient* client, const LoadgenOptions& options, const FrameSource& source,
                 const std::string& session, Clock::time_point start, SessionRun* run,
                 std::atomic<int64_t>* sent_total, std::atomic<int64_t>* received_total) {
-  SceneStream stream(client, session);
   const bool closed_loop = options.fps <= 0.0;
   const Clock::time_point deadline =
       options.duration_s > 0.0
           ? start + std::chrono::duration_cast<Clock::duration>(
                         std::chrono::duration<double>(options.duration_s))
           : Clock::time_point::max();
-  std::thread writer([&] {
-    for (int64_t i = 0; options.frames == 0 || i < options.frames; ++i) {
-      if (closed_loop) {
-        std::unique_lock<std::mutex> lock(run->mu);
-        run->answered.wait(lock, [&] { return run->received >= i || run->reader_done; });
-        if (run->reader_done) break;
-      } else {
-        const Clock::time_point due =
-            start + std::chrono::duration_cast<Clock::duration>(
-                        std::chrono::duration<double>(static_cast<double>(i) / options.fps));
-        if (due >= deadline) break;
-        std::this_thread::sleep_until(due);
-      }
-      if (Clock::now() >= deadline) break;
-      v1::Frame frame = source.Get(session, i, options.score_threshold);
-      {
-        std::lock_guard<std::mutex> lock(run->mu);
-        run->sent_at.push_back(Clock::now());
-      }
-      if (!stream.Send(std::move(frame))) {
-        std::lock_guard<std::mutex> lock(run->mu);
-        run->sent_at.pop_back();
-        break;
-      }
-      ++run->tally.sent;
-      sent_total->fetch_add(1);
+  // Frame i once its turn has come (closed loop: result i - 1 arrived; open loop: its due time).
+  auto next_frame = [&](int64_t i) -> std::optional<v1::Frame> {
+    if (options.frames != 0 && i >= options.frames) return std::nullopt;
+    if (closed_loop) {
+      std::unique_lock<std::mutex> lock(run->mu);
+      run->answered.wait(lock, [&] { return run->received >= i; });
+    } else {
+      const Clock::time_point due =
+          start + std::chrono::duration_cast<Clock::duration>(
+                      std::chrono::duration<double>(static_cast<double>(i) / options.fps));
+      if (due >= deadline) return std::nullopt;
+      std::this_thread::sleep_until(due);
     }
-    stream.CloseSend();
-  });
-  v1::FrameResult result;
-  while (stream.Read(&result)) {
+    if (Clock::now() >= deadline) return std::nullopt;
+    v1::Frame frame = source.Get(session, i, options.score_threshold);
+    std::lock_guard<std::mutex> lock(run->mu);
+    run->sent_at.push_back(Clock::now());
+    ++run->tally.sent;
+    sent_total->fetch_add(1);
+    return frame;
+  };
+  auto on_result = [&](int64_t index, const v1::FrameResult& result) {
     const Clock::time_point now = Clock::now();
     SessionTally::Result r;
     r.code = result.status().code();
@@ -139,21 +128,17 @@ void RunSession(MambaBevClient* client, const LoadgenOptions& options, const Fra
     r.total_us = result.timings().total_us();
     {
       std::lock_guard<std::mutex> lock(run->mu);
-      const size_t index = run->tally.results.size();
-      if (index < run->sent_at.size()) r.latency_ms = Ms(now - run->sent_at[index]);
+      r.latency_ms = Ms(now - run->sent_at[index]);
       run->tally.results.push_back(r);
       ++run->received;
     }
     received_total->fetch_add(1);
     run->answered.notify_all();
-  }
-  {
-    std::lock_guard<std::mutex> lock(run->mu);
-    run->reader_done = true;
-  }
-  run->answered.notify_all();
-  writer.join();
-  run->tally.finish = stream.Finish();
+  };
+  SceneSender sender(client, session);
+  run->tally.finish = sender.Run(next_frame, on_result);
+  run->tally.without_history = sender.counts().without_history;
+  run->tally.stream_restarts = sender.counts().stream_restarts;
 }
 
 }  // namespace
@@ -180,6 +165,8 @@ LoadReport Summarize(const std::vector<SessionTally>& sessions, double wall_s) {
   double queue = 0, preprocess = 0, inference = 0, total = 0, batch = 0;
   for (const SessionTally& session : sessions) {
     report.frames_sent += session.sent;
+    report.without_history += session.without_history;
+    report.stream_restarts += session.stream_restarts;
     ++report.stream_status[absl::StatusCodeToString(session.finish.code())];
     for (const SessionTally::Result& r : session.results) {
       if (r.code != 0) {
@@ -231,6 +218,8 @@ nlohmann::ordered_json LoadReport::ToJson() const {
   j["errors"] = nlohmann::ordered_json::object();
   for (const auto& [code, count] : errors) j["errors"][code] = count;
   j["unanswered"] = unanswered;
+  j["without_history"] = without_history;
+  j["stream_restarts"] = stream_restarts;
   j["wall_s"] = wall_s;
   j["throughput_fps"] = throughput_fps;
   j["latency_ms"] = {{"p50", latency_ms.p50}, {"p90", latency_ms.p90}, {"p99", latency_ms.p99},
@@ -249,9 +238,10 @@ nlohmann::ordered_json LoadReport::ToJson() const {
 
 std::string LoadReport::ToText() const {
   std::string text = absl::StrFormat(
-      "sessions %d: %d frames sent, %d results, %d errors (%d unanswered) in %.2f s: %.2f "
-      "frames/s\n",
-      sessions, frames_sent, results, TotalErrors(), unanswered, wall_s, throughput_fps);
+      "sessions %d: %d frames sent, %d results, %d errors (%d unanswered), %d without history, "
+      "%d stream restarts in %.2f s: %.2f frames/s\n",
+      sessions, frames_sent, results, TotalErrors(), unanswered, without_history, stream_restarts,
+      wall_s, throughput_fps);
   absl::StrAppendFormat(&text,
                         "  client latency ms: p50 %.1f  p90 %.1f  p99 %.1f  max %.1f  mean %.1f\n",
                         latency_ms.p50, latency_ms.p90, latency_ms.p99, latency_ms.max,

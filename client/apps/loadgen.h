@@ -2,6 +2,9 @@
 // own StreamScene call, sending scene frames (a scene directory, cycled) or synthetic frames built
 // from the server's model info (client/synthetic_frame.h).
 //
+// Each session sends through client::SceneSender (scene_sender.h): a broken stream is reopened
+// and the frames without a result resent, so every frame sent gets exactly one result.
+//
 // Pacing per session: fps > 0 sends frame i at start + i / fps (open loop; a frame waits while
 // the stream has client.stream_window_frames frames unanswered, scene_stream.h); fps = 0 is
 // closed loop: frame i + 1 goes out when the result of frame i has arrived. A session stops after `frames` frames
@@ -12,8 +15,12 @@
 //   frames_sent  frames whose SceneStream::Send returned true;
 //   results      results with status OK;
 //   errors       code name -> count, over (a) results with a non-OK status (the per-frame code)
-//                and (b) sent frames that got no result because the stream ended first, counted
-//                under the stream's final status code ("UNKNOWN" when the stream ended OK).
+//                (the error SceneSender reports for frames it gave up on included) and (b) sent
+//                frames that got no result, counted under the session's final status code
+//                ("UNKNOWN" when it ended OK); SceneSender leaves none, so unanswered is 0;
+//   without_history  OK results after a session's first frame that ran without history
+//                (the session restarted on a replica that did not know it);
+//   stream_restarts  StreamScene calls opened after each session's first.
 // Client latency is the time from just before Send to the result's arrival, for OK results;
 // the server split (queue, preprocess, inference, total) and batch sizes come from OK results.
 //
@@ -55,7 +62,9 @@ struct SessionTally {
   };
   int64_t sent = 0;
   std::vector<Result> results;
-  absl::Status finish;  // Finish()'s status
+  absl::Status finish;  // SceneSender::Run's status
+  int64_t without_history = 0;
+  int64_t stream_restarts = 0;
 };
 
 struct LatencySummary {
@@ -68,6 +77,8 @@ struct LoadReport {
   int64_t results = 0;
   std::map<std::string, int64_t> errors;  // code name -> frames
   int64_t unanswered = 0;                 // the part of `errors` that had no result
+  int64_t without_history = 0;
+  int64_t stream_restarts = 0;
   double wall_s = 0.0;
   double throughput_fps = 0.0;  // results / wall_s
   LatencySummary latency_ms;    // client side, OK results

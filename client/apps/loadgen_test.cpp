@@ -42,6 +42,8 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
   b.sent = 5;
   b.results = {Ok(40, 1, 20'000), Failed(absl::StatusCode::kOutOfRange)};
   b.finish = absl::UnavailableError("shutting down");
+  b.without_history = 1;  // restarted on another replica after two reopened streams
+  b.stream_restarts = 2;
   SessionTally c;  // the stream ended OK yet one frame has no result
   c.sent = 1;
 
@@ -54,6 +56,8 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
                                                            {"UNAVAILABLE", 3},
                                                            {"UNKNOWN", 1}}));
   EXPECT_EQ(report.unanswered, 4);
+  EXPECT_EQ(report.without_history, 1);
+  EXPECT_EQ(report.stream_restarts, 2);
   EXPECT_EQ(report.frames_sent, report.results + report.TotalErrors());
   EXPECT_DOUBLE_EQ(report.throughput_fps, 2.0);
   EXPECT_EQ(report.latency_ms.p50, 20);
@@ -75,6 +79,8 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
   EXPECT_EQ(j["latency_ms"]["p99"], 40.0);
   EXPECT_EQ(j["batch_sizes"]["2"], 2);
   EXPECT_EQ(j["mean_batch_size"], 1.5);
+  EXPECT_EQ(j["without_history"], 1);
+  EXPECT_EQ(j["stream_restarts"], 2);
 }
 
 TEST(SummarizeTest, NothingSentIsAnEmptyReport) {

@@ -21,6 +21,12 @@ Error policy of a scene stream (the C++ client's, client/mambabev_client.h):
   frames in flight finish, waits the server's `retry_delay_ms` (or its own backoff), then resends
   the refused frames, at most `max_attempts` sends per frame. A refused frame older than a frame the
   server has since admitted can no longer be sent in order; its refusal is then its final result.
+- A broken stream (UNAVAILABLE; UNKNOWN / INTERNAL "Stream removed", "RST_STREAM", "No status
+  received", which is how a proxy reports a dead replica): the frames without a result are
+  resent on a new stream after a backoff, at most `max_stream_attempts` streams in a row without
+  an OK result. The first resent frame goes alone; if the new replica does not know the session
+  (FAILED_PRECONDITION) it is resent once with `start_of_scene`. A resent frame the replica had
+  already run is answered OUT_OF_RANGE: its final result.
 - A stream ended as a whole with RESOURCE_EXHAUSTED is one of two things, told apart by the
   `retry-delay-ms` trailing metadata:
   - with it, the server's stream limit (--max_concurrent_streams) refused the stream (nothing
@@ -38,6 +44,7 @@ import importlib
 import math
 import os
 import queue
+import random
 import shutil
 import sys
 import tempfile
@@ -403,7 +410,8 @@ class MambaBevClient:
 
     # Scene streams.
     def stream_scene(self, session_id, frames, window=4, max_attempts=4, initial_backoff_ms=50,
-                     max_backoff_ms=2000, stream_timeout_s=3600.0):
+                     max_backoff_ms=2000, stream_timeout_s=3600.0, max_stream_attempts=8,
+                     stream_initial_backoff_ms=100):
         """Streams `frames` (a list of Frame) as one scene over StreamScene, following the error
         policy of the module comment; yields a SceneResult per frame, in frame order.
 
@@ -411,16 +419,21 @@ class MambaBevClient:
         unanswered; the next is sent once a result arrives. The default is the server's
         --max_frames_in_flight_per_stream default: the server reads no more of a stream, so
         further frames would only wait in its transport (back-pressure, not an error).
-        Stream-level failures other than a refused stream raise grpc.RpcError; a frame over a
-        message size limit raises MessageTooLargeError (not retried).
+        A broken stream (see the module comment) is reopened, at most `max_stream_attempts`
+        streams in a row without an OK result, waiting stream_initial_backoff_ms doubling up to
+        max_backoff_ms. Other stream-level failures raise grpc.RpcError; a frame over a message
+        size limit raises MessageTooLargeError (not retried).
         """
         if window < 1 or max_attempts < 1:
             raise ValueError("window and max_attempts must be positive")
         todo = deque((number, frame, 0) for number, frame in enumerate(frames))
         restart = False
         stream_sends = 0
+        breaks = 0  # broken streams in a row without an OK result
+        probing = False  # after a break: one frame in flight until the replica answers it
         while todo:
             stream_sends += 1
+            answered_ok = False
             requests = queue.Queue()
             call = self.stub.StreamScene(iter(requests.get, None),
                                          metadata=self.metadata(session_id),
@@ -431,7 +444,8 @@ class MambaBevClient:
 
             def send_more():
                 nonlocal restart, half_closed
-                while len(in_flight) < window and todo and retry_delay_ms is None:
+                while (len(in_flight) < (1 if probing else window) and todo
+                       and retry_delay_ms is None):
                     number, frame, sends = todo.popleft()
                     frame.session_id = session_id
                     if restart:
@@ -448,7 +462,14 @@ class MambaBevClient:
                 for result in call:
                     number, frame, sends = in_flight.popleft()
                     code = result.status.code
-                    if code == grpc.StatusCode.RESOURCE_EXHAUSTED.value[0] and sends < max_attempts:
+                    answered_ok = answered_ok or code == 0
+                    if probing and code == grpc.StatusCode.FAILED_PRECONDITION.value[0]:
+                        # The stream now reaches a replica that does not know the session: the
+                        # frame never ran; resend it once, restarting the scene.
+                        probing = False
+                        restart = True
+                        todo.appendleft((number, frame, sends))
+                    elif code == grpc.StatusCode.RESOURCE_EXHAUSTED.value[0] and sends < max_attempts:
                         hint = result.status.retry_delay_ms or min(
                             initial_backoff_ms * 2 ** (sends - 1), max_backoff_ms)
                         retry_delay_ms = max(retry_delay_ms or 0, hint)
@@ -456,6 +477,7 @@ class MambaBevClient:
                         # Keep the refused frames in frame order ahead of the unsent ones.
                         todo = deque(sorted(todo, key=lambda item: item[0]))
                     else:
+                        probing = False
                         if code not in _NOT_ADMITTED:
                             # Refused frames older than this admitted one can no longer be sent
                             # in order: their refusal is final.
@@ -471,6 +493,18 @@ class MambaBevClient:
                         retry_delay_ms = None
                     send_more()
             except grpc.RpcError as e:
+                if _is_broken_stream(e):
+                    breaks = 0 if answered_ok else breaks + 1
+                    if breaks >= max_stream_attempts:
+                        raise
+                    # The frames in flight have no result: resend them on a new stream, the
+                    # first alone (probing) to learn whether the replica still knows the session.
+                    todo = deque(sorted(list(todo) + list(in_flight), key=lambda item: item[0]))
+                    probing = True
+                    backoff_ms = min(stream_initial_backoff_ms * 2 ** max(breaks - 1, 0),
+                                     max_backoff_ms)
+                    time.sleep(backoff_ms * random.uniform(0.8, 1.2) / 1000.0)
+                    continue
                 if e.code() != grpc.StatusCode.RESOURCE_EXHAUSTED:
                     raise
                 hint_ms = _retry_delay_hint_ms(e)
@@ -501,6 +535,20 @@ class MambaBevClient:
             status=self.pb2.Status(code=grpc.StatusCode.RESOURCE_EXHAUSTED.value[0],
                                    message="refused (server overloaded); a later frame was "
                                            "admitted before it could be resent"))
+
+
+def _is_broken_stream(error):
+    """Whether a stream that failed with `error` broke on the way (the replica died, a proxy
+    reset the stream or ended it without the server's status, the server drained): UNAVAILABLE,
+    CANCELLED (this client cancels only after the stream ended), and UNKNOWN / INTERNAL with
+    gRPC's messages for a reset or status-less HTTP/2 stream."""
+    code = error.code()
+    if code in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED):
+        return True
+    if code in (grpc.StatusCode.UNKNOWN, grpc.StatusCode.INTERNAL):
+        details = error.details() or ""
+        return any(m in details for m in ("Stream removed", "RST_STREAM", "No status received"))
+    return False
 
 
 def _retry_delay_hint_ms(error):

@@ -18,7 +18,8 @@
 //   UNAVAILABLE (the replica shut down or its worker failed before the frame ran) is not final:
 //   the frame never ran. The stream is half-closed, and the next one resends the frame, with
 //   start_of_scene = true after FAILED_PRECONDITION ("session unknown" policy,
-//   mambabev_client.h). Frames sent behind it on the old stream are answered and kept, or resent.
+//   mambabev_client.h). Frames sent behind it on the old stream are answered and kept, or resent
+//   (if one behind it ran, the resent frame is OUT_OF_RANGE, below).
 // - A resent frame that the replica had in fact already run (its result was lost with the
 //   stream) is answered OUT_OF_RANGE (timestamp not after the session's last): that is its final
 //   result, reported as an error, not resent.

@@ -27,6 +27,8 @@ class FaultyReplica final : public v1::MambaBEV::Service {
   int64_t break_at_us = -1;
   bool break_after_running = false;
   int64_t forget_at_us = -1;
+  // Drain: on one stream, answer this frame and every later one UNAVAILABLE without running them.
+  int64_t refuse_unavailable_from_us = -1;
   bool always_unavailable = false;
 
   int streams() {
@@ -46,6 +48,7 @@ class FaultyReplica final : public v1::MambaBEV::Service {
       ++streams_;
       if (always_unavailable) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "down");
     }
+    bool draining = false;
     for (v1::Frame frame; stream->Read(&frame);) {
       v1::FrameResult result;
       bool break_now = false;
@@ -64,7 +67,17 @@ class FaultyReplica final : public v1::MambaBEV::Service {
           break_at_us = -1;
           break_now = true;
         }
-        result = Run(frame);
+        if (ts == refuse_unavailable_from_us) {
+          refuse_unavailable_from_us = -1;
+          draining = true;
+        }
+        if (draining) {
+          result.set_timestamp_us(ts);
+          result.mutable_status()->set_code(grpc::StatusCode::UNAVAILABLE);
+          result.mutable_status()->set_message("the server shut down before this frame ran");
+        } else {
+          result = Run(frame);
+        }
       }
       if (break_now) return grpc::Status(grpc::StatusCode::UNKNOWN, "Stream removed");
       if (!stream->Write(result)) break;
@@ -194,6 +207,20 @@ TEST_F(SceneSenderTest, AFrameOfAnUnknownSessionIsResentWithStartOfScene) {
   EXPECT_EQ(replica_.starts(), (std::vector<int64_t>{1'000, 4'000}));
   EXPECT_EQ(counts.without_history, 1);
   EXPECT_EQ(counts.stream_restarts, 1);
+}
+
+// A draining replica answers frames UNAVAILABLE without running them: they are resent on a new
+// stream and run there with the session's history.
+TEST_F(SceneSenderTest, FramesAnsweredUnavailableAreResentOnANewStream) {
+  replica_.refuse_unavailable_from_us = 4'000;
+  absl::Status status;
+  SceneCounts counts;
+  EXPECT_EQ(SendScene(&status, &counts), AllOk());
+  EXPECT_TRUE(status.ok()) << status;
+  EXPECT_EQ(replica_.streams(), 2);
+  EXPECT_EQ(counts.stream_restarts, 1);
+  EXPECT_EQ(counts.without_history, 0);
+  EXPECT_EQ(counts.failed, 0);
 }
 
 // Every stream fails: after stream_retry.max_attempts calls the scene ends, and each frame the

@@ -109,7 +109,8 @@ endif()
 file(GLOB grpc_sources ${root}/server/grpc/*.cpp)
 list(FILTER grpc_sources EXCLUDE REGEX "_test\\.cpp$")
 add_library(grpc_sanitized STATIC ${grpc_sources} ${root}/client/mambabev_client.cpp
-            ${root}/client/scene_stream.cpp ${root}/client/synthetic_frame.cpp)
+            ${root}/client/scene_sender.cpp ${root}/client/scene_stream.cpp
+            ${root}/client/synthetic_frame.cpp)
 target_link_libraries(grpc_sanitized PUBLIC core_sanitized proto_messages gRPC::grpc++
                       gRPC::grpc++_reflection)
 target_precompile_headers(grpc_sanitized REUSE_FROM core_sanitized)
@@ -126,6 +127,11 @@ endforeach()
 add_executable(scene_stream_test ${root}/client/scene_stream_test.cpp ${test_objects})
 target_link_libraries(scene_stream_test PRIVATE grpc_sanitized GTest::gtest GTest::gtest_main dl)
 set_target_properties(scene_stream_test PROPERTIES ENABLE_EXPORTS ON)
+
+# SceneSender: a source thread, a writer per stream and the reader, across reopened streams.
+add_executable(scene_sender_test ${root}/client/scene_sender_test.cpp ${test_objects})
+target_link_libraries(scene_sender_test PRIVATE grpc_sanitized GTest::gtest GTest::gtest_main dl)
+set_target_properties(scene_sender_test PROPERTIES ENABLE_EXPORTS ON)
 
 if(MAMBABEV_SANITIZER STREQUAL "address")
   add_executable(frame_fuzzer ${root}/tests/fuzz/frame_fuzzer.cpp)

@@ -6,7 +6,8 @@
 // own /metrics then show that each session's frames all ran on one replica, and that the
 // sessions spread over more than one.
 // Failover: a replica killed (SIGKILL) while eight sessions stream through client::SceneSender;
-// every frame ends with one result, the killed replica's sessions restart on the survivors.
+// every frame ends with one result, the killed replica's sessions restart on the survivors. And a
+// rolling restart (SIGTERM each replica in turn after its replacement is in) loses no frame.
 #include <gtest/gtest.h>
 
 #include <signal.h>
@@ -57,7 +58,13 @@ struct Replica {
 // replaced by one server line per replica with the template's options (health-checked on the
 // replica's own metrics port instead of DNS-resolved), and a stats page on `stats_port` for the
 // test to see the backends' state.
-std::string LoopbackConfig(int port, int stats_port, const std::vector<Replica>& replicas) {
+// `spares` more server lines ("spare0", ...) start disabled, at a placeholder address: a rolling
+// restart points one at each replacement through the admin socket `admin_socket` (HAProxy's
+// runtime API) and enables it, instead of rewriting the config and reloading haproxy (a reload
+// hands the client connections to a new process, which would test haproxy's reload, not the
+// replicas' drain).
+std::string LoopbackConfig(int port, int stats_port, const std::vector<Replica>& replicas,
+                           int spares = 0, const std::string& admin_socket = "") {
   std::ifstream shipped(std::string(MAMBABEV_SOURCE_DIR) + "/deploy/haproxy/haproxy.cfg");
   std::stringstream out;
   std::string line;
@@ -82,7 +89,12 @@ std::string LoopbackConfig(int port, int stats_port, const std::vector<Replica>&
         out << "    server " << r.id << " 127.0.0.1:" << r.grpc_port << options << " port "
             << r.metrics_port << "\n";
       }
+      for (int i = 0; i < spares; ++i) {
+        out << "    server spare" << i << " 127.0.0.1:1" << options << " port 1 disabled\n";
+      }
       rewrote_servers = true;
+    } else if (directive == "global" && !admin_socket.empty()) {
+      out << line << "\n    stats socket " << admin_socket << " level admin\n";
     } else {
       out << line << "\n";
     }
@@ -204,24 +216,40 @@ struct ReplicaSet {
   int proxy_port = 0;
   int stats_port = 0;
 
-  // Fails the calling test (ASSERT) when a process does not come up.
-  void Start() {
+  std::string admin_socket;  // with spare slots: HAProxy's runtime API
+
+  ~ReplicaSet() {
+    if (!admin_socket.empty()) Shell("rm -f " + admin_socket);
+  }
+
+  // Starts replica `id`; fails the calling test (ASSERT) when it does not come up.
+  void StartReplica(const std::string& id) {
+    auto process = std::make_unique<testing::ServerProcess>();
+    Replica r;
+    r.id = id;
+    r.grpc_port = process->Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
+                                  "--threads=1", "--preprocess_threads=1", "--max_session_fps=0",
+                                  "--server_id=" + r.id});
+    ASSERT_GT(r.grpc_port, 0) << process->log();
+    r.metrics_port = process->metrics_port();
+    ASSERT_GT(r.metrics_port, 0) << process->log();
+    replicas.push_back(r);
+    processes.push_back(std::move(process));
+  }
+
+  // Fails the calling test (ASSERT) when a process does not come up. `spares`: disabled server
+  // slots for replacements (LoopbackConfig).
+  void Start(int spares = 0) {
     for (int i = 0; i < kReplicas; ++i) {
-      auto process = std::make_unique<testing::ServerProcess>();
-      Replica r;
-      r.id = absl::StrCat("replica", i);
-      r.grpc_port = process->Start({"--metrics_listen=127.0.0.1:0", "--preset=small",
-                                    "--threads=1", "--preprocess_threads=1",
-                                    "--max_session_fps=0", "--server_id=" + r.id});
-      ASSERT_GT(r.grpc_port, 0) << process->log();
-      r.metrics_port = process->metrics_port();
-      ASSERT_GT(r.metrics_port, 0) << process->log();
-      replicas.push_back(r);
-      processes.push_back(std::move(process));
+      ASSERT_NO_FATAL_FAILURE(StartReplica(absl::StrCat("replica", i)));
     }
     proxy_port = FreePort();
     stats_port = FreePort();
-    const std::string config = LoopbackConfig(proxy_port, stats_port, replicas);
+    if (spares > 0) {
+      admin_socket = absl::StrCat("/tmp/mambabev-haproxy-admin-", getpid(), "-", proxy_port);
+    }
+    const std::string config =
+        LoopbackConfig(proxy_port, stats_port, replicas, spares, admin_socket);
     ASSERT_FALSE(config.empty())
         << "deploy/haproxy/haproxy.cfg lost its bind or server-template line";
     ASSERT_TRUE(haproxy.Start(config)) << haproxy.log();
@@ -231,6 +259,23 @@ struct ReplicaSet {
       absl::SleepFor(absl::Milliseconds(200));
     }
     ASSERT_EQ(BackendsUp(stats_port), kReplicas) << haproxy.log();
+  }
+
+  // One command on HAProxy's runtime API; its answer.
+  std::string Admin(const std::string& command) const {
+    return Shell(absl::StrCat(
+        "/usr/bin/python3 -c 'import socket,sys; s=socket.socket(socket.AF_UNIX); s.connect(sys.argv[1]);"
+        " s.sendall(sys.argv[2].encode()+b\"\\n\"); print(s.recv(65536).decode())' ",
+        admin_socket, " '", command, "'"));
+  }
+
+  // Points spare slot `spare` at the replica replicas[index] and takes it into the ring.
+  void EnableSpare(int spare, int index) const {
+    const Replica& r = replicas[index];
+    const std::string server = absl::StrCat("mambabev/spare", spare);
+    Admin(absl::StrCat("set server ", server, " addr 127.0.0.1 port ", r.grpc_port));
+    Admin(absl::StrCat("set server ", server, " check-port ", r.metrics_port));
+    Admin(absl::StrCat("set server ", server, " state ready"));
   }
 
   int IndexOf(const std::string& id) const {
@@ -418,6 +463,85 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
   }
   EXPECT_EQ(restarted, sessions_on[victim]);
   EXPECT_GE(restarted, 1);
+}
+
+// Rolling restart under load: each replica in turn gets a replacement (a spare slot enabled
+// through HAProxy's runtime API) and then SIGTERM, while eight sessions stream through
+// SceneSender, one frame per 100 ms, until the rollout is done. The draining replica turns
+// /ready 503, answers the frames it accepted, refuses later ones UNAVAILABLE and ends its streams;
+// the sender resends what had no result. Every frame ends OK, none lost or duplicated.
+TEST(ReplicaSetTest, ARollingRestartUnderLoadLosesNoFrame) {
+  ReplicaSet set;
+  ASSERT_NO_FATAL_FAILURE(set.Start(/*spares=*/kReplicas));
+  std::unique_ptr<client::MambaBevClient> probe = testing::ConnectTo(set.proxy_port);
+  const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
+  ASSERT_TRUE(info.ok()) << info.status();
+
+  std::atomic<bool> rollout_done{false};
+  std::vector<FailoverSession> sessions(kSessions);
+  std::vector<std::thread> threads;
+  for (int s = 0; s < kSessions; ++s) {
+    threads.emplace_back([&, s] {
+      const std::string session = absl::StrCat("rolling-", s);
+      std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(set.proxy_port);
+      client::SceneSender sender(client.get(), session);
+      FailoverSession& out = sessions[s];
+      int64_t last = -1;  // the last frame, once the rollout is done: two more after it
+      out.status = sender.Run(
+          [&](int64_t i) -> std::optional<v1::Frame> {
+            if (last < 0 && rollout_done.load()) last = i + 2;
+            if (last >= 0 && i > last) return std::nullopt;
+            absl::SleepFor(absl::Milliseconds(100));
+            return testing::SceneFrame(*info, session, static_cast<int>(i), i == 0);
+          },
+          [&](int64_t i, const v1::FrameResult& r) {
+            out.indices.push_back(i);
+            out.results.push_back(r);
+          });
+      out.counts = sender.counts();
+    });
+  }
+  // The rollout; a failure stops it (EXPECT, so that the sessions are still joined).
+  for (int i = 0; i < kReplicas; ++i) {
+    set.StartReplica(absl::StrCat("replacement", i));
+    if (::testing::Test::HasFatalFailure()) break;
+    set.EnableSpare(i, kReplicas + i);
+    const absl::Time deadline = absl::Now() + absl::Seconds(30);
+    while (BackendsUp(set.stats_port) < kReplicas + 1 && absl::Now() < deadline) {
+      absl::SleepFor(absl::Milliseconds(100));
+    }
+    const int up = BackendsUp(set.stats_port);
+    EXPECT_EQ(up, kReplicas + 1) << set.haproxy.log();
+    if (up != kReplicas + 1) break;
+    EXPECT_EQ(set.processes[i]->Stop(SIGTERM, absl::Seconds(30)), 0) << "replica" << i;
+  }
+  rollout_done.store(true);
+  for (std::thread& t : threads) t.join();
+  ASSERT_FALSE(::testing::Test::HasFailure());
+
+  int64_t restarts = 0, without_history = 0;
+  for (int s = 0; s < kSessions; ++s) {
+    const FailoverSession& o = sessions[s];
+    const std::string name = absl::StrCat("rolling-", s);
+    EXPECT_TRUE(o.status.ok()) << name << ": " << o.status;
+    ASSERT_EQ(static_cast<int64_t>(o.indices.size()), o.counts.frames) << name;
+    for (int64_t i = 0; i < o.counts.frames; ++i) EXPECT_EQ(o.indices[i], i) << name;
+    EXPECT_EQ(o.counts.ok, o.counts.frames) << name;
+    EXPECT_EQ(o.counts.failed, 0) << name;
+    for (const v1::FrameResult& r : o.results) {
+      EXPECT_EQ(r.status().code(), 0) << name << ": " << r.status().message();
+    }
+    // Every old replica is gone: the last frame ran on a replacement.
+    EXPECT_TRUE(absl::StartsWith(o.results.back().server_id(), "replacement")) << name;
+    restarts += o.counts.stream_restarts;
+    without_history += o.counts.without_history;
+    std::cout << name << ": " << o.counts.frames << " frames, " << o.counts.stream_restarts
+              << " stream restarts, " << o.counts.resent << " resent, "
+              << o.counts.without_history << " without history\n";
+  }
+  EXPECT_GE(restarts, kSessions);  // every session moved at least once
+  std::cout << "rollout: " << restarts << " stream restarts, " << without_history
+            << " frames without history over " << kSessions << " sessions\n";
 }
 
 }  // namespace

@@ -27,8 +27,10 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
+#include "absl/synchronization/mutex.h"
 #include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
 #include "client/scene_sender.h"
@@ -381,9 +383,84 @@ void StreamAcrossKill(int proxy_port, const v1::ModelInfo& info, const std::stri
   out->counts = sender.counts();
 }
 
-// kill -9 of the replica that holds the most sessions while 8 sessions stream through HAProxy:
-// every session finishes with every frame answered once, in order; the killed replica's sessions
-// restart on another replica (one frame without history), the others never lose history.
+constexpr int kPythonFrames = 60;
+constexpr int kPythonBeforeKill = 3;
+
+// client/python/mambabev_client.py streaming kPythonFrames frames through the proxy (session
+// "python-failover"), its output read line by line on a thread of its own.
+class PythonStream {
+ public:
+  void Start(int proxy_port) {
+    const std::string command = absl::StrCat(
+        "/usr/bin/python3 ", MAMBABEV_SOURCE_DIR, "/client/python/mambabev_client.py",
+        " --server=127.0.0.1:", proxy_port, " --session=python-failover --frames=", kPythonFrames,
+        " --proto_dir=", MAMBABEV_SOURCE_DIR, "/proto 2>&1");
+    pipe_ = popen(command.c_str(), "r");
+    reader_ = std::thread([this] {
+      char line[4096];
+      while (pipe_ != nullptr && fgets(line, sizeof(line), pipe_) != nullptr) {
+        absl::MutexLock lock(&mu_);
+        lines_.push_back(line);
+      }
+      absl::MutexLock lock(&mu_);
+      done_ = true;
+    });
+  }
+  // The server_id of the first OK result once `results` results are printed (60 s at most);
+  // "" when the client printed fewer.
+  std::string ServerAfter(int results) {
+    const absl::Time deadline = absl::Now() + absl::Seconds(60);
+    absl::MutexLock lock(&mu_);
+    while (static_cast<int>(ResultLinesLocked().size()) < results && !done_ &&
+           absl::Now() < deadline) {
+      mu_.Unlock();
+      absl::SleepFor(absl::Milliseconds(5));
+      mu_.Lock();
+    }
+    for (const std::string& line : ResultLinesLocked()) {
+      const size_t at = line.find("server_id=");
+      if (at != std::string::npos) {
+        return std::string(absl::StripTrailingAsciiWhitespace(line.substr(at + 10)));
+      }
+    }
+    return "";
+  }
+  // The exit status, once the client has ended.
+  int Wait() {
+    reader_.join();
+    const int status = pclose(pipe_);
+    pipe_ = nullptr;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+  std::vector<std::string> ResultLines() {
+    absl::MutexLock lock(&mu_);
+    return ResultLinesLocked();
+  }
+  std::string Text() {
+    absl::MutexLock lock(&mu_);
+    return absl::StrJoin(lines_, "");
+  }
+
+ private:
+  std::vector<std::string> ResultLinesLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    std::vector<std::string> results;
+    for (const std::string& line : lines_) {
+      if (absl::StartsWith(line, "frame ")) results.push_back(line);
+    }
+    return results;
+  }
+
+  FILE* pipe_ = nullptr;
+  std::thread reader_;
+  absl::Mutex mu_;
+  std::vector<std::string> lines_ ABSL_GUARDED_BY(mu_);
+  bool done_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+// kill -9 of a replica while 8 C++ sessions and the Python client stream through HAProxy (the
+// Python session's replica, which the hash also gives C++ sessions): every session finishes with
+// every frame answered once, in order; the killed replica's sessions restart on another replica
+// (one frame without history), the others never lose history.
 TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
   ReplicaSet set;
   ASSERT_NO_FATAL_FAILURE(set.Start());
@@ -413,10 +490,11 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
     before[s] = sessions[s].results.back().server_id();
     ++sessions_on[before[s]];
   }
-  std::string victim;
-  for (const auto& [id, count] : sessions_on) {
-    if (victim.empty() || count > sessions_on[victim]) victim = id;
-  }
+  // The Python client streams a longer scene from now on; its replica is the one killed, as soon
+  // as it has printed kPythonBeforeKill results (the rest of its frames cross the kill).
+  PythonStream python;
+  python.Start(set.proxy_port);
+  const std::string victim = python.ServerAfter(kPythonBeforeKill);
   const int victim_index = set.IndexOf(victim);
   const absl::Time kill_time = absl::Now();
   if (victim_index >= 0) {
@@ -424,8 +502,23 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
   }
   killed.Notify();
   for (std::thread& t : threads) t.join();
+  const int python_status = python.Wait();
   ASSERT_TRUE(all_answered) << set.haproxy.log();
-  ASSERT_GE(victim_index, 0);
+  ASSERT_GE(victim_index, 0) << python.Text();
+
+  // The Python session: exit 0, each frame's line once, in order, OK; restarted on another
+  // replica with exactly one frame (after the first) without history.
+  EXPECT_EQ(python_status, 0) << python.Text();
+  const std::vector<std::string> lines = python.ResultLines();
+  ASSERT_EQ(lines.size(), static_cast<size_t>(kPythonFrames)) << python.Text();
+  int python_without_history = 0;
+  for (int i = 0; i < kPythonFrames; ++i) {
+    EXPECT_TRUE(absl::StartsWith(lines[i], absl::StrCat("frame ", i, ": frame_index=")))
+        << lines[i];
+    python_without_history += i > 0 && absl::StrContains(lines[i], "used_history=false");
+  }
+  EXPECT_EQ(python_without_history, 1) << python.Text();
+  EXPECT_FALSE(absl::StrContains(lines.back(), "server_id=" + victim + "")) << python.Text();
 
   int restarted = 0;
   for (int s = 0; s < kSessions; ++s) {
@@ -462,7 +555,6 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
     }
   }
   EXPECT_EQ(restarted, sessions_on[victim]);
-  EXPECT_GE(restarted, 1);
 }
 
 // Rolling restart under load: each replica in turn gets a replacement (a spare slot enabled

@@ -280,7 +280,7 @@ class SceneResult:
         return (f"frame {self.number}: frame_index={r.frame_index} detections={len(r.detections)}"
                 f" top_score={top:.3f} batch_size={r.batch_size}"
                 f" used_history={str(r.used_history).lower()}"
-                f" total_ms={r.timings.total_us / 1000.0:.1f}")
+                f" total_ms={r.timings.total_us / 1000.0:.1f} server_id={r.server_id}")
 
 
 class MessageTooLargeError(grpc.RpcError):

@@ -44,7 +44,7 @@ add_dependencies(mambabev_e2e_replica_set_test mambabev-server)
 target_compile_definitions(mambabev_e2e_replica_set_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                            MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-# About 65 s on 2 shared cores: three replica sets, a kill and a rolling restart.
+# 70-80 s on 2 shared cores: three replica sets, a kill and a rolling restart.
 set_tests_properties(mambabev_e2e_replica_set_test PROPERTIES TIMEOUT 180)
 # The Python client (client/python/) against the server binary: stubs generated from proto/ at run
 # time with Debian's grpc_tools. Exit status 77 (skipped) without the Python gRPC packages.

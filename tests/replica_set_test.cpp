@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -118,6 +119,8 @@ class HaproxyProcess {
     const std::string log = dir_ + "/haproxy.log";
     pid_ = fork();
     if (pid_ == 0) {
+      // Dies with the test, even when the test crashes (strictly: with the thread that started it).
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
       freopen(log.c_str(), "w", stdout);
       freopen(log.c_str(), "a", stderr);
       execlp("haproxy", "haproxy", "-db", "-f", (dir_ + "/haproxy.cfg").c_str(), nullptr);

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -66,6 +67,8 @@ class ServerProcess {
     args.insert(args.end(), flags.begin(), flags.end());
     pid_ = fork();
     if (pid_ == 0) {
+      // Dies with the test, even when the test crashes (strictly: with the thread that started it).
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
       dup2(fds[1], STDERR_FILENO);
       close(fds[0]);
       std::vector<char*> argv;

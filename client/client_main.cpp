@@ -38,6 +38,8 @@ ABSL_FLAG(bool, global, false, "detect: also return boxes in the global frame");
 ABSL_FLAG(std::string, scene, "", "stream: the scene directory to send");
 ABSL_FLAG(std::string, out, "", "stream: directory for results, submission and pictures");
 ABSL_FLAG(bool, video, false, "stream: also write bev.avi (MJPG) of the BEV plots");
+ABSL_FLAG(std::string, mcap, "",
+          "stream: also record the scene as served into this MCAP file (Foxglove, Rerun)");
 ABSL_FLAG(bool, forecasts, false,
           "stream: ask for motion forecasts (needs a model with the motion head, e.g. small-e2e)");
 ABSL_FLAG(bool, plan, false,
@@ -61,7 +63,7 @@ constexpr char kUsage[] =
     "                           [--score_threshold=S] [--max_detections=K] [--global]\n"
     "  mambabev-client stream   --server=HOST:PORT --scene=DIR --out=DIR [--session=ID] [--video]\n"
     "                           [--score_threshold=S] [--max_detections=K] [--forecasts] [--plan]\n"
-    "                           [--realtime] [--stream_attempts=N]\n"
+    "                           [--realtime] [--stream_attempts=N] [--mcap=FILE]\n"
     "    The MambaBEV service's calls, printing JSON; each command takes the connection flags\n"
     "    (--server, --timeout_ms, --tls*, --token_file, --tenant) and --attempts.\n";
 
@@ -79,7 +81,7 @@ CommandSpec Spec(const std::string& command) {
                                                        "session",         "video",
                                                        "score_threshold", "max_detections",
                                                        "forecasts",       "plan",
-                                                       "realtime"}
+                                                       "realtime",        "mcap"}
                             : std::vector<std::string>{};
   spec.flags.insert(spec.flags.end(), own.begin(), own.end());
   if (command == "detect") spec.required = {"session"};
@@ -135,6 +137,7 @@ int Stream(MambaBevClient& client) {
   options.out_dir = absl::GetFlag(FLAGS_out);
   options.session_id = absl::GetFlag(FLAGS_session);
   options.video = absl::GetFlag(FLAGS_video);
+  options.mcap_path = absl::GetFlag(FLAGS_mcap);
   options.score_threshold = absl::GetFlag(FLAGS_score_threshold);
   options.max_detections = absl::GetFlag(FLAGS_max_detections);
   options.forecasts = absl::GetFlag(FLAGS_forecasts);

@@ -63,7 +63,8 @@ target_include_directories(mambabev_e2e_scene_clients_test PRIVATE ${OpenCV_INCL
 target_compile_definitions(mambabev_e2e_scene_clients_test PRIVATE
                            MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
                            MAMBABEV_CLIENT_BINARY="$<TARGET_FILE:mambabev-client>"
-                           MAMBABEV_LOADGEN_BINARY="$<TARGET_FILE:mambabev-loadgen>")
+                           MAMBABEV_LOADGEN_BINARY="$<TARGET_FILE:mambabev-loadgen>"
+                           MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # The server binary with the built-in model under loadgen's overload: its peak resident memory
 # stays under the bound it exports.
 mambabev_add_e2e_test(mambabev_e2e_memory_bound_test memory_bound_test.cpp)

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <functional>
 #include <memory>
 #include <optional>
@@ -140,7 +141,8 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
   const fs::path out = *dir_ / "stream-out";
   const Output run = RunCommand(std::string(MAMBABEV_CLIENT_BINARY) + " stream " + Server() +
                                 " --scene=" + SceneDir() + " --out=" + out.string() +
-                                " --session=e2e-stream --max_detections=20 --video");
+                                " --session=e2e-stream --max_detections=20 --video --mcap=" +
+                                (out / "scene.mcap").string());
   ASSERT_EQ(run.exit_code, 0) << run.stdout_text;
   const std::vector<std::string> lines = Lines(run.stdout_text);
   ASSERT_EQ(lines.size(), 4u) << run.stdout_text;  // one per frame and the summary
@@ -209,6 +211,28 @@ TEST_F(SceneClientsTest, StreamWritesResultsSubmissionPicturesAndVideo) {
   int frames = 0;
   for (cv::Mat f; video.read(f); ++frames) EXPECT_EQ(f.size(), cv::Size(960, 960)) << frames;
   EXPECT_EQ(frames, 3);
+
+  // The recording, read back by the independent MCAP reader: per frame the ego and six camera
+  // transforms, each camera's image and calibration; per result its detections (the results'
+  // counts) and the ego.
+  const Output read = RunCommand(std::string("node ") + MAMBABEV_SOURCE_DIR +
+                                 "/tests/mcap/read_mcap.mjs " + (out / "scene.mcap").string());
+  ASSERT_EQ(read.exit_code, 0) << read.stdout_text;
+  const nlohmann::json recording = nlohmann::json::parse(read.stdout_text);
+  std::map<int, std::string> topics;
+  for (const auto& c : recording["channels"]) topics[c["id"]] = c["topic"];
+  std::map<std::string, std::vector<nlohmann::json>> by_topic;
+  for (const auto& m : recording["messages"]) {
+    by_topic[topics[m["channelId"]]].push_back(nlohmann::json::parse(m["data"].get<std::string>()));
+  }
+  EXPECT_EQ(by_topic["/tf"].size(), 3u * 7u);
+  EXPECT_EQ(by_topic["/CAM_FRONT/image"].size(), 3u);
+  EXPECT_EQ(by_topic["/CAM_BACK_RIGHT/calibration"].size(), 3u);
+  ASSERT_EQ(by_topic["/detections"].size(), 3u);
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(by_topic["/detections"][i]["entities"].size(), results[i]["detections"].size() + 1)
+        << i;  // one per detection, and the ego
+  }
 }
 
 TEST_F(SceneClientsTest, StreamWithForecastsAndPlanWritesTheMotionAndPlanningPredictions) {

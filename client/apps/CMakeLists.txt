@@ -8,7 +8,7 @@ add_library(mambabev_client_apps STATIC
   stream_command.cpp
 )
 target_link_libraries(mambabev_client_apps PUBLIC mambabev_client_scene mambabev_client_render
-                      absl::flags PRIVATE opencv_videoio absl::str_format)
+                      absl::flags PRIVATE mambabev_mcap opencv_videoio absl::str_format)
 target_compile_options(mambabev_client_apps PRIVATE ${MAMBABEV_WARNINGS})
 
 add_executable(mambabev-loadgen loadgen_main.cpp)

@@ -18,6 +18,7 @@
 #include "client/scene/e2e_predictions_writer.h"
 #include "client/scene/scene_frames.h"
 #include "client/scene/submission.h"
+#include "client/mcap/scene_recorder.h"
 #include "client/scene_sender.h"
 #include "scene/scene_io.h"
 
@@ -140,6 +141,13 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     }
   }
 
+  SceneRecorder recorder;
+  if (!options.mcap_path.empty() && !recorder.Open(options.mcap_path)) {
+    err << "mambabev-client stream: cannot record: " << recorder.error() << "\n";
+    return 2;
+  }
+  const bool recording = !options.mcap_path.empty();
+
   const std::string session =
       options.session_id.empty() ? SessionIdFromName(scene->name) : options.session_id;
   const int n = static_cast<int>(scene->frames.size());
@@ -151,7 +159,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     size_t bytes = 0;
   };
   std::vector<Sent> sent(n);
-  std::mutex mu;  // guards `sent` and `source_error`
+  std::mutex mu;  // guards `sent`, `source_error` and `recorder`
   SubmissionBuilder submission;
   E2ePredictionsBuilder e2e;
   Series server_ms, client_ms, wait_ms;
@@ -177,6 +185,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     frame->mutable_options()->set_want_forecasts(options.forecasts);
     frame->mutable_options()->set_want_plan(options.plan);
     sent[i] = {Clock::now(), frame->ByteSizeLong()};
+    if (recording) recorder.RecordFrame(*frame);
     return *std::move(frame);
   };
   int received = 0;
@@ -186,6 +195,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     {
       std::lock_guard<std::mutex> lock(mu);
       frame_sent = sent[i];
+      if (recording) recorder.RecordResult(result);
     }
     received = i + 1;
     const double round_trip_ms = Ms(Clock::now() - frame_sent.queued);
@@ -241,6 +251,8 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     submission_ok = e2e.Write((out_dir / "e2e_predictions.json").string()) && submission_ok;
   }
   if (video.isOpened()) video.release();
+  const bool recorded = !recording || recorder.Close();
+  if (!recorded) err << "mambabev-client stream: recording failed: " << recorder.error() << "\n";
 
   const int64_t streams = counts.stream_restarts + 1;
   out << absl::StrFormat(
@@ -272,7 +284,7 @@ int RunStreamCommand(MambaBevClient* client, const StreamCommandOptions& options
     err << "mambabev-client stream: cannot write under " << options.out_dir << "\n";
     return 2;
   }
-  return counts.ok == n && finish.ok() && source_error.empty() ? 0 : 1;
+  return counts.ok == n && finish.ok() && source_error.empty() && recorded ? 0 : 1;
 }
 
 }  // namespace mambabev::client

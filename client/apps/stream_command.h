@@ -6,6 +6,8 @@
 //   bev/NNNNNN.png     top-down plot per result (client/render/bev_plot.h), with ground truth
 //   cameras/NNNNNN.jpg six-camera mosaic with the projected boxes (client/render/camera_mosaic.h)
 //   bev.avi            with `video`: the BEV plots as MJPG at the scene's frame rate
+// and, with `mcap_path`, that file: the scene as served, for Foxglove, Lichtblick or Rerun
+// (client/mcap/scene_recorder.h: the cameras as sent, calibrations, the ego, the detections)
 //   e2e_predictions.json  with `forecasts` or `plan`: forecasts and plans per sample for
 //                      mambabev-eval motion / planning (client/scene/e2e_predictions_writer.h);
 //                      the BEV plots then draw them too
@@ -31,8 +33,9 @@
 // nothing is resent. The summary line counts the results (OK, failed, without history: OK
 // frames after the first that ran without the session's history) and the stream calls.
 //
-// Exit status: 0 when every frame got an OK result; 1 when some frame failed or the stream ended
-// early; 2 for an unreadable scene, an output directory that cannot be written, or forecasts /
+// Exit status: 0 when every frame got an OK result; 1 when some frame failed, the stream ended
+// early, or the recording could not be finished; 2 for an unreadable scene, an output directory
+// or recording that cannot be written, or forecasts /
 // a plan asked of a model without that head (checked with GetModelInfo before streaming).
 #pragma once
 
@@ -50,6 +53,7 @@ struct StreamCommandOptions {
   std::string out_dir;
   std::string session_id;  // empty: made from the scene's name
   bool video = false;
+  std::string mcap_path;  // empty: no recording
   float score_threshold = 0.0f;
   int max_detections = 0;
   bool forecasts = false;  // ask for forecasts per detection (FrameOptions.want_forecasts)

@@ -137,8 +137,8 @@ json LineStrip(const json& points, const std::array<double, 3>& rgb, double thic
           {"color", Rgba(rgb, 1.0)}};
 }
 
-json Entity(const v1::Frame& frame, const std::string& id) {
-  return {{"timestamp", Time(frame.timestamp_us())},
+json Entity(int64_t timestamp_us, const std::string& id) {
+  return {{"timestamp", Time(timestamp_us)},
           {"frame_id", "ego"},
           {"id", id},
           {"lifetime", Time(0)},  // until deleted
@@ -149,9 +149,9 @@ json Entity(const v1::Frame& frame, const std::string& id) {
           {"lines", json::array()}};
 }
 
-json DetectionEntity(const v1::Frame& frame, const v1::Detection& d, int index) {
+json DetectionEntity(int64_t timestamp_us, const v1::Detection& d, int index) {
   const v1::Box3d& b = d.ego_box();
-  json e = Entity(frame, "detection-" + std::to_string(index));
+  json e = Entity(timestamp_us, "detection-" + std::to_string(index));
   e["metadata"] = {{{"key", "class"}, {"value", d.class_name()}},
                    {{"key", "score"}, {"value", std::to_string(d.score())}},
                    {{"key", "attribute"}, {"value", d.attribute()}}};
@@ -242,17 +242,18 @@ bool SceneRecorder::RecordFrame(const v1::Frame& frame) {
   return ok;
 }
 
-bool SceneRecorder::RecordResult(const v1::Frame& frame, const v1::FrameResult& result) {
+bool SceneRecorder::RecordResult(const v1::FrameResult& result) {
   if (result.status().code() != 0) return writer_.ok();
-  json update = {{"deletions", json::array({{{"timestamp", Time(frame.timestamp_us())},
+  const int64_t timestamp_us = result.timestamp_us();
+  json update = {{"deletions", json::array({{{"timestamp", Time(timestamp_us)},
                                              {"type", 1},  // ALL: the last frame's entities
                                              {"id", ""}}})},
                  {"entities", json::array()}};
   for (int i = 0; i < result.detections_size(); ++i) {
-    update["entities"].push_back(DetectionEntity(frame, result.detections(i), i));
+    update["entities"].push_back(DetectionEntity(timestamp_us, result.detections(i), i));
   }
   // The ego vehicle: a car-sized box (4.5 x 1.9 x 1.6 m) centred 1.5 m ahead of the ego origin.
-  json ego = Entity(frame, "ego");
+  json ego = Entity(timestamp_us, "ego");
   ego["cubes"].push_back(
       {{"pose", Pose(1.5, 0.0, 0.8, 0.0)}, {"size", Vector(4.5, 1.9, 1.6)}, {"color", Rgba({1, 1, 1}, 0.5)}});
   if (result.has_plan()) {
@@ -263,7 +264,7 @@ bool SceneRecorder::RecordResult(const v1::Frame& frame, const v1::FrameResult& 
     ego["lines"].push_back(LineStrip(points, {0.1, 1.0, 0.1}, 0.3));
   }
   update["entities"].push_back(ego);
-  const uint64_t t = Nanoseconds(frame.timestamp_us());
+  const uint64_t t = Nanoseconds(timestamp_us);
   return writer_.Write(Channel("/detections", "foxglove.SceneUpdate"), t, t, update.dump());
 }
 

@@ -34,9 +34,9 @@ class SceneRecorder {
   bool Open(const std::string& path);
   // The frame's cameras and ego pose, as sent.
   bool RecordFrame(const v1::Frame& frame);
-  // The detections (and plan) of `result`, the answer to `frame`. Results that are not OK
-  // record nothing.
-  bool RecordResult(const v1::Frame& frame, const v1::FrameResult& result);
+  // The detections (and plan) of `result`, at its timestamp_us. Results that are not OK record
+  // nothing.
+  bool RecordResult(const v1::FrameResult& result);
   // Finishes the file (summary and indexes).
   bool Close();
 

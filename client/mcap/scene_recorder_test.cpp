@@ -101,11 +101,11 @@ TEST(SceneRecorderTest, ARecordingHoldsTheCamerasTheEgoAndEveryDetectionInFoxglo
   for (int i = 0; i < kFrames; ++i) {
     const v1::Frame frame = MakeFrame(i);
     ASSERT_TRUE(recorder.RecordFrame(frame));
-    ASSERT_TRUE(recorder.RecordResult(frame, MakeResult(frame, i + 1)));
+    ASSERT_TRUE(recorder.RecordResult(MakeResult(frame, i + 1)));
   }
   v1::FrameResult refused = MakeResult(MakeFrame(kFrames), 2);
   refused.mutable_status()->set_code(8);
-  ASSERT_TRUE(recorder.RecordResult(MakeFrame(kFrames), refused));  // records nothing
+  ASSERT_TRUE(recorder.RecordResult(refused));  // records nothing
   ASSERT_TRUE(recorder.Close()) << recorder.error();
 
   const ReadBack back = Read(path);

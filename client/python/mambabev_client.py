@@ -56,6 +56,8 @@ from io import BytesIO
 import grpc
 import numpy as np
 
+import mcap_recorder
+
 _HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_PROTO_DIR = os.path.normpath(os.path.join(_HERE, "..", "..", "proto"))
 _PROTO_FILE = "mambabev/v1/mambabev.proto"
@@ -583,6 +585,9 @@ def main(argv=None):
     parser.add_argument("--attempts", type=int, default=4,
                         help="sends per frame on RESOURCE_EXHAUSTED")
     parser.add_argument("--end", action="store_true", help="end the session afterwards")
+    parser.add_argument("--mcap", default="",
+                        help="also record the scene as served into this MCAP file "
+                             "(mcap_recorder.py: Foxglove, Lichtblick, Rerun)")
     parser.add_argument("--proto_dir", default="", help="folder holding mambabev/v1/*.proto")
     args = parser.parse_args(argv)
 
@@ -602,10 +607,18 @@ def main(argv=None):
         frames = synthetic_scene(model, session, args.frames, args.interval_ms * 1000,
                                  encoding=args.encoding)
         failed = 0
+        recorder = mcap_recorder.SceneRecorder(args.mcap) if args.mcap else None
+        if recorder:
+            for frame in frames:
+                recorder.record_frame(frame)
         for outcome in client.stream_scene(session, frames, window=args.window,
                                            max_attempts=args.attempts):
             print(outcome.line(), flush=True)
             failed += not outcome.ok
+            if recorder:
+                recorder.record_result(outcome.result)
+        if recorder:
+            recorder.close()
         if args.end:
             info = client.end_session(session)
             print(f"ended session {session}: frames_processed={info.frames_processed}",

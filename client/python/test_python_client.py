@@ -13,6 +13,8 @@ python3-pil is not installed, and SecureServerBinaryTest skipped without openssl
 (tools/setup.sh installs all of them) each of these is a failure instead.
 """
 
+import base64
+import json
 import os
 import re
 import shutil
@@ -40,6 +42,7 @@ except ImportError as missing:
 sys.dont_write_bytecode = True  # leave no __pycache__ in the source tree
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import mambabev_client  # noqa: E402
+import mcap_recorder  # noqa: E402
 
 _REPO = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 SERVER_BINARY = os.environ.get("MAMBABEV_SERVER_BINARY",
@@ -166,6 +169,45 @@ class ServerBinaryTest(unittest.TestCase):
         with self.assertRaises(grpc.RpcError) as raised:
             self.client.describe_session(session)
         self.assertEqual(raised.exception.code(), grpc.StatusCode.NOT_FOUND)
+
+    def test_scene_recorded_as_mcap_reads_back_with_the_independent_reader(self):
+        session = "py-mcap-scene"
+        frames = self.scene(session, 3)
+        out_dir = tempfile.mkdtemp(prefix="mambabev-py-mcap-")
+        path = os.path.join(out_dir, "scene.mcap")
+        try:
+            recorder = mcap_recorder.SceneRecorder(path)
+            for frame in frames:
+                recorder.record_frame(frame)
+            results = []
+            for outcome in self.client.stream_scene(session, frames):
+                self.assertEqual(outcome.code, OK, outcome.line())
+                recorder.record_result(outcome.result)
+                results.append(outcome.result)
+            recorder.close()
+            read = subprocess.run(
+                ["node", os.path.join(_REPO, "tests", "mcap", "read_mcap.mjs"), path],
+                capture_output=True, text=True, timeout=60)
+            self.assertEqual(read.returncode, 0, read.stderr)
+        finally:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        recording = json.loads(read.stdout)
+        topics = {c["id"]: c["topic"] for c in recording["channels"]}
+        by_topic = {}
+        for m in recording["messages"]:
+            by_topic.setdefault(topics[m["channelId"]], []).append(json.loads(m["data"]))
+        cameras = len(self.model.camera_names)
+        self.assertEqual(len(by_topic["/tf"]), 3 * (1 + cameras))
+        front = self.model.camera_names[0]
+        self.assertEqual(len(by_topic[f"/{front}/image"]), 3)
+        # The images exactly as sent, in log-time order.
+        self.assertEqual(base64.b64decode(by_topic[f"/{front}/image"][2]["data"]),
+                         frames[2].cameras[0].data)
+        self.assertEqual(len(by_topic["/detections"]), 3)
+        for update, result in zip(by_topic["/detections"], results):
+            self.assertEqual(len(update["entities"]), len(result.detections) + 1)
+        self.assertEqual(recording["statistics"]["messageCount"],
+                         str(sum(len(v) for v in by_topic.values())))
 
     def test_invalid_frame_is_answered_inside_the_stream(self):
         session = "py-e2e-invalid"

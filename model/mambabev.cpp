@@ -165,14 +165,7 @@ torch::Tensor DetectionHeadImpl::EncodeBev(const torch::Tensor& features, const 
   context.bev_pos = BevPositions().unsqueeze(0).expand({b, -1, -1});
   context.features = features;
   context.shapes = shapes;
-  const bool any_history = input.prev_bev.defined() && input.has_prev.defined() &&
-                           input.has_prev.any().item<bool>();
-  context.has_prev = any_history ? input.has_prev.to(torch::kBool)
-                                 : torch::zeros({b}, torch::TensorOptions().dtype(torch::kBool).device(features.device()));
-  context.aligned_prev =
-      any_history && config_.temporal_fusion
-          ? AlignPreviousBev(input.prev_bev.to(dtype), input.cur_to_prev, config_)
-          : torch::zeros_like(bev_query);
+  SetPreviousBev(context, bev_query, input.prev_bev, input.has_prev, input.cur_to_prev, config_);
   return transformer->encoder(bev_query, context, input.ego2img);
 }
 

@@ -1,6 +1,7 @@
 #include "model/core/config.h"
 
 #include <algorithm>
+#include <cmath>
 #include <sstream>
 
 namespace mambabev {
@@ -80,6 +81,18 @@ void ModelConfig::Validate() const {
   RequireMultiple("sca_points", sca_points, pillar_points);
   if (dropout < 0.0f || dropout >= 1.0f) Fail("dropout", "must be in [0, 1)", std::to_string(dropout));
 
+  RequirePositive("tsa_heads", tsa_heads);
+  RequirePositive("tsa_points", tsa_points);
+  RequireMultiple("embed_dims", embed_dims, tsa_heads);
+  if (alignment == PrevBevAlignment::kBevFormer &&
+      !(temporal_fusion && temporal_module == TemporalModule::kSelfAttention))
+    Fail("alignment", "bevformer needs temporal_fusion tsa (it shifts the temporal "
+                      "self-attention's reference points)", "bevformer");
+  for (int i = 0; i < 2; ++i)
+    if (!std::isfinite(rotate_center[i]))
+      Fail("rotate_center[" + std::to_string(i) + "]", "must be finite",
+           std::to_string(rotate_center[i]));
+
   RequireOneOf("fusion_window", fusion_window, {3, 5});
   RequireOneOf("scan_directions", scan_directions, {1, 4});
   RequirePositive("temporal_mamba_dim", temporal_mamba_dim);
@@ -121,6 +134,34 @@ void ModelConfig::Validate() const {
 namespace {
 
 constexpr const char kEndToEndSuffix[] = "-e2e";
+
+ModelConfig DetectionPreset(const std::string& name);
+
+// BEVFormer's projects/configs/bevformer/bevformer_{tiny,small,base}.py: the tiny and base
+// presets' sizes (small: R101, 150 x 150 BEV, 3 encoder layers, the C5 level of a 1280 x 720
+// image, caffe normalisation), with BEVFormer's temporal self-attention (8 heads, 4 points, one
+// level) and alignment, mmcv's decoder self-attention, and spatial cross-attention without the
+// BEV positional encoding. rotate_center stays BEVFormer's default (100, 100) in all three.
+ModelConfig BevFormerPreset(const std::string& name) {
+  ModelConfig c = DetectionPreset(name == "bevformer-tiny" ? "tiny" : "base");
+  c.name = name;
+  c.temporal_module = TemporalModule::kSelfAttention;
+  c.alignment = PrevBevAlignment::kBevFormer;
+  c.query_interaction = QueryInteraction::kSelfAttention;
+  c.sca_query_pos = false;
+  if (name == "bevformer-small") {
+    c.image_height = 736;
+    c.image_width = 1280;
+    c.content_height = 720;
+    c.content_width = 1280;
+    c.backbone_out_stages = {4};
+    c.fpn_levels = 1;
+    c.bev_h = 150;
+    c.bev_w = 150;
+    c.encoder_layers = 3;
+  }
+  return c;
+}
 
 ModelConfig DetectionPreset(const std::string& name) {
   ModelConfig c;  // defaults are the tiny preset
@@ -168,6 +209,8 @@ ModelConfig DetectionPreset(const std::string& name) {
     c.max_detections = 100;
     return c;
   }
+  if (name == "bevformer-tiny" || name == "bevformer-small" || name == "bevformer-base")
+    return BevFormerPreset(name);
   std::string known;
   for (const std::string& n : PresetNames()) known += (known.empty() ? "" : ", ") + n;
   throw ConfigError("preset must be one of {" + known + "}; was \"" + name + "\"");
@@ -188,7 +231,8 @@ ModelConfig Preset(const std::string& name) {
 }
 
 std::vector<std::string> PresetNames() {
-  return {"tiny", "base", "small", "tiny-e2e", "base-e2e", "small-e2e"};
+  return {"tiny",     "base",     "small", "tiny-e2e", "base-e2e", "small-e2e",
+          "bevformer-tiny", "bevformer-small", "bevformer-base"};
 }
 
 const std::vector<std::string>& ClassNames() {

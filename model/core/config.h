@@ -20,6 +20,16 @@ class ConfigError : public std::invalid_argument {
   using std::invalid_argument::invalid_argument;
 };
 
+// Which module of each encoder layer fuses the previous BEV map with the current queries:
+// MambaBEV's TemporalMamba or BEVFormer's temporal self-attention (model/encoder/
+// temporal_self_attention.h).
+enum class TemporalModule { kMamba, kSelfAttention };
+// How the previous BEV map is brought into the current ego frame before fusion. kRigid: one
+// bilinear resampling by the full rigid motion (AlignPreviousBev). kBevFormer: BEVFormer's
+// convention, which its checkpoints were trained with: the map is rotated by the yaw change about
+// `rotate_center` (nearest-neighbour, as torchvision's rotate) and the temporal self-attention's
+// reference points are shifted by the ego translation (BevFormerAlignment in bev_geometry.h).
+enum class PrevBevAlignment { kRigid, kBevFormer };
 // How TemporalMamba compresses [aligned previous BEV, current queries] (512 ch) to 256 ch.
 enum class FusionBlock { kConv, kConcat };
 // How decoder object queries interact with each other before cross-attention.
@@ -74,10 +84,25 @@ struct ModelConfig {
   int64_t pillar_points = 4;  // height anchors per BEV pillar
   int64_t sca_heads = 8;
   int64_t sca_points = 8;
+  // Whether spatial cross-attention reads the BEV positional encoding with its query (MambaBEV);
+  // BEVFormer's layers give it none.
+  bool sca_query_pos = true;
   float dropout = 0.1f;
 
-  // ---- TemporalMamba -----------------------------------------------------------------------
+  // ---- Temporal fusion ---------------------------------------------------------------------
+  // Without temporal fusion the encoder layers have no temporal module and ignore the previous
+  // map. JSON spells the pair as one field: temporal_fusion "none" | "mamba" | "tsa".
   bool temporal_fusion = true;
+  TemporalModule temporal_module = TemporalModule::kMamba;
+  PrevBevAlignment alignment = PrevBevAlignment::kRigid;  // kBevFormer needs temporal_module tsa
+  // BEVFormer's rotate_center: the point (column, row) of the BEV grid, in cells from the grid's
+  // corner, that the previous map turns about under kBevFormer. BEVFormer's default (100, 100)
+  // is the centre of a 200 x 200 grid; its tiny and small configs keep it.
+  std::array<float, 2> rotate_center = {100.0f, 100.0f};
+  int64_t tsa_heads = 8;   // temporal self-attention heads (BEVFormer: 8)
+  int64_t tsa_points = 4;  // sampling points per head and queue entry (BEVFormer: 4)
+
+  // ---- TemporalMamba -----------------------------------------------------------------------
   FusionBlock fusion = FusionBlock::kConv;
   int64_t fusion_window = 3;     // 3 | 5 (kernel of the spatial branch)
   int64_t scan_directions = 4;   // 1 (row-major only) | 4 (row, column, and their reverses)
@@ -119,6 +144,9 @@ struct ModelConfig {
 
 // Built-in presets: "tiny" and "base" (the paper's), "small" (tests and CPU demos), and each of
 // them with the motion and planning heads on: "tiny-e2e", "base-e2e", "small-e2e".
+// "bevformer-tiny", "bevformer-small", "bevformer-base": BEVFormer's published configurations
+// (temporal self-attention with BEVFormer's alignment, decoder self-attention, no positional
+// encoding in spatial cross-attention), whose checkpoints tools/convert/convert_bevformer.py maps.
 // Throws ConfigError for an unknown name.
 ModelConfig Preset(const std::string& name);
 std::vector<std::string> PresetNames();

@@ -52,8 +52,13 @@ void VisitFields(Config& c, Visitor& v) {
   v.Field("pillar_points", c.pillar_points);
   v.Field("sca_heads", c.sca_heads);
   v.Field("sca_points", c.sca_points);
+  v.Field("sca_query_pos", c.sca_query_pos);
   v.Field("dropout", c.dropout);
-  v.Field("temporal_fusion", c.temporal_fusion);
+  v.TemporalFusion("temporal_fusion", c.temporal_fusion, c.temporal_module);
+  v.Field("alignment", c.alignment);
+  v.Field("rotate_center", c.rotate_center);
+  v.Field("tsa_heads", c.tsa_heads);
+  v.Field("tsa_points", c.tsa_points);
   v.Field("fusion", c.fusion);
   v.Field("fusion_window", c.fusion_window);
   v.Field("scan_directions", c.scan_directions);
@@ -84,6 +89,20 @@ using EnumNames = std::vector<std::pair<E, const char*>>;
 const EnumNames<FusionBlock>& NamesOf(FusionBlock) {
   static const EnumNames<FusionBlock> kNames = {{FusionBlock::kConv, "conv"},
                                                 {FusionBlock::kConcat, "concat"}};
+  return kNames;
+}
+
+const EnumNames<PrevBevAlignment>& NamesOf(PrevBevAlignment) {
+  static const EnumNames<PrevBevAlignment> kNames = {{PrevBevAlignment::kRigid, "rigid"},
+                                                     {PrevBevAlignment::kBevFormer, "bevformer"}};
+  return kNames;
+}
+
+// temporal_fusion's spellings: off, or the module that fuses.
+constexpr const char kNoTemporalFusion[] = "none";
+const EnumNames<TemporalModule>& NamesOf(TemporalModule) {
+  static const EnumNames<TemporalModule> kNames = {{TemporalModule::kMamba, "mamba"},
+                                                   {TemporalModule::kSelfAttention, "tsa"}};
   return kNames;
 }
 
@@ -188,6 +207,31 @@ class Reader {
         v->is_string() ? "\"" + v->get<std::string>() + "\"" : JsonTypeName(*v);
     FieldError(Path(name), "expected one of {" + choices + "}, got " + got);
   }
+  // "none" | "mamba" | "tsa"; true and false (files written before the choice of module) mean
+  // "mamba" and "none". "none" leaves `module` as it was.
+  void TemporalFusion(const char* name, bool& on, TemporalModule& module) {
+    const Json* v = Get(name);
+    if (!v) return;
+    if (v->is_boolean()) {
+      on = v->get<bool>();
+      if (on) module = TemporalModule::kMamba;
+      return;
+    }
+    if (v->is_string() && v->get_ref<const std::string&>() == kNoTemporalFusion) {
+      on = false;
+      return;
+    }
+    for (const auto& [value, spelling] : NamesOf(TemporalModule{})) {
+      if (v->is_string() && v->get_ref<const std::string&>() == spelling) {
+        on = true;
+        module = value;
+        return;
+      }
+    }
+    const std::string got =
+        v->is_string() ? "\"" + v->get<std::string>() + "\"" : JsonTypeName(*v);
+    FieldError(Path(name), "expected one of {none, mamba, tsa} (or a bool), got " + got);
+  }
   void Nested(const char* name, Mamba2Config& out) {
     const Json* v = Get(name);
     if (!v) return;
@@ -251,6 +295,13 @@ class Writer {
   void Field(const char* name, E v) {
     for (const auto& [value, spelling] : NamesOf(E{}))
       if (value == v) out_[name] = spelling;
+  }
+  void TemporalFusion(const char* name, bool on, TemporalModule module) {
+    if (!on) {
+      out_[name] = kNoTemporalFusion;
+      return;
+    }
+    Field(name, module);
   }
   void Nested(const char* name, const Mamba2Config& m) {
     Writer nested(prefix_ + name + ".");

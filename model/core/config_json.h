@@ -5,7 +5,9 @@
 //
 // Every ModelConfig field is accepted under its C++ name; nested Mamba2Config fields under
 // "mamba". Enums are strings: fusion "conv" | "concat", query_interaction "mamba" |
-// "self_attention", mamba.scan "sequential" | "chunked" | "fused" | "auto". Integer fields need
+// "self_attention", alignment "rigid" | "bevformer", mamba.scan "sequential" | "chunked" |
+// "fused" | "auto". temporal_fusion and temporal_module are one field, temporal_fusion "none" |
+// "mamba" | "tsa" (true and false, as files had it before, read as "mamba" and "none"). Integer fields need
 // JSON integers; float fields accept any number; fixed-size arrays need exactly their length.
 // Without "preset" the base is the default ModelConfig (the tiny preset).
 //

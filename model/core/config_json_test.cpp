@@ -40,8 +40,16 @@ void ExpectSameConfig(const ModelConfig& a, const ModelConfig& b) {
   EXPECT_EQ(a.pillar_points, b.pillar_points);
   EXPECT_EQ(a.sca_heads, b.sca_heads);
   EXPECT_EQ(a.sca_points, b.sca_points);
+  EXPECT_EQ(a.sca_query_pos, b.sca_query_pos);
   EXPECT_EQ(a.dropout, b.dropout);
   EXPECT_EQ(a.temporal_fusion, b.temporal_fusion);
+  if (a.temporal_fusion) {
+    EXPECT_EQ(a.temporal_module, b.temporal_module);
+  }
+  EXPECT_EQ(a.alignment, b.alignment);
+  EXPECT_EQ(a.rotate_center, b.rotate_center);
+  EXPECT_EQ(a.tsa_heads, b.tsa_heads);
+  EXPECT_EQ(a.tsa_points, b.tsa_points);
   EXPECT_EQ(a.fusion, b.fusion);
   EXPECT_EQ(a.fusion_window, b.fusion_window);
   EXPECT_EQ(a.scan_directions, b.scan_directions);
@@ -94,8 +102,14 @@ ModelConfig EveryFieldChanged() {
   c.pillar_points = 2;
   c.sca_heads = 4;
   c.sca_points = 6;
+  c.sca_query_pos = false;
   c.dropout = 0.2f;
-  c.temporal_fusion = false;
+  c.temporal_fusion = true;  // the default; "none" is read and written in TemporalFusionSpellings
+  c.temporal_module = TemporalModule::kSelfAttention;
+  c.alignment = PrevBevAlignment::kBevFormer;
+  c.rotate_center = {20.5f, 12.0f};
+  c.tsa_heads = 4;
+  c.tsa_points = 2;
   c.fusion = FusionBlock::kConcat;
   c.fusion_window = 5;
   c.scan_directions = 1;
@@ -161,7 +175,8 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
       "name", "num_cameras", "image_height", "image_width", "content_height", "content_width",
       "image_mean", "image_std", "image_bgr", "backbone_depth", "backbone_out_stages",
       "fpn_levels", "embed_dims", "ffn_dims", "bev_h", "bev_w", "pc_range", "encoder_layers",
-      "pillar_points", "sca_heads", "sca_points", "dropout", "temporal_fusion", "fusion",
+      "pillar_points", "sca_heads", "sca_points", "sca_query_pos", "dropout", "temporal_fusion",
+      "alignment", "rotate_center", "tsa_heads", "tsa_points", "fusion",
       "fusion_window", "scan_directions", "temporal_mamba_dim", "temporal_dropout", "mamba",
       "decoder_layers", "num_queries", "num_classes", "query_interaction", "decoder_heads",
       "decoder_points", "max_detections", "post_center_range", "code_size", "motion_head",
@@ -173,9 +188,42 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
             R"("scan":"chunked"})");
   EXPECT_EQ(j.at("fusion").get<std::string>(), "concat");
   EXPECT_EQ(j.at("query_interaction").get<std::string>(), "self_attention");
+  EXPECT_EQ(j.at("temporal_fusion").get<std::string>(), "tsa");
+  EXPECT_EQ(j.at("alignment").get<std::string>(), "bevformer");
+  EXPECT_EQ(j.at("rotate_center").dump(), "[20.5,12.0]");
   EXPECT_EQ(j.at("dropout").dump(), "0.2");  // shortest form of 0.2f
   EXPECT_EQ(j.at("image_mean").dump(), "[1.5,2.25,0.1]");
   EXPECT_EQ(j.at("pc_range").dump(), "[-40.5,-30.25,-4.0,40.5,30.25,2.0]");  // floats stay floats
+}
+
+TEST(ConfigJsonTest, TemporalFusionSpellings) {
+  const auto read = [](const std::string& value) {
+    return ConfigFromJson(Parse(R"({"preset": "small", "temporal_fusion": )" + value + "}"));
+  };
+  EXPECT_FALSE(read(R"("none")").temporal_fusion);
+  EXPECT_FALSE(read("false").temporal_fusion);
+  EXPECT_TRUE(read("true").temporal_fusion);
+  EXPECT_EQ(read("true").temporal_module, TemporalModule::kMamba);
+  EXPECT_EQ(read(R"("mamba")").temporal_module, TemporalModule::kMamba);
+  const ModelConfig tsa = read(R"("tsa")");
+  EXPECT_TRUE(tsa.temporal_fusion);
+  EXPECT_EQ(tsa.temporal_module, TemporalModule::kSelfAttention);
+  EXPECT_EQ(ConfigToJson(tsa).at("temporal_fusion").get<std::string>(), "tsa");
+  ModelConfig off = Preset("small");
+  off.temporal_fusion = false;
+  EXPECT_EQ(ConfigToJson(off).at("temporal_fusion").get<std::string>(), "none");
+  EXPECT_EQ(ErrorOf(R"({"temporal_fusion": "lstm"})"),
+            R"(temporal_fusion: expected one of {none, mamba, tsa} (or a bool), got "lstm")");
+  EXPECT_EQ(ErrorOf(R"({"temporal_fusion": 1})"),
+            "temporal_fusion: expected one of {none, mamba, tsa} (or a bool), got integer");
+}
+
+TEST(ConfigJsonTest, BevFormerAlignmentNeedsTemporalSelfAttention) {
+  EXPECT_EQ(ErrorOf(R"({"alignment": "bevformer"})"),
+            "alignment bevformer needs temporal_fusion tsa (it shifts the temporal self-attention's "
+            "reference points); was bevformer");
+  EXPECT_EQ(ConfigFromJson(Parse(R"({"temporal_fusion": "tsa", "alignment": "bevformer"})")).alignment,
+            PrevBevAlignment::kBevFormer);
 }
 
 TEST(ConfigJsonTest, RefusesToWriteANonFiniteFloat) {
@@ -229,6 +277,50 @@ TEST(ConfigTest, EndToEndPresetsAreTheDetectionPresetsWithBothHeads) {
   EXPECT_EQ(Preset("small").motion_agents(), 100);  // max_detections == num_queries
 }
 
+// BEVFormer's projects/configs/bevformer/bevformer_{tiny,small,base}.py.
+TEST(ConfigTest, BevFormerPresetsHaveTheOfficialSizes) {
+  struct Official {
+    std::string name;
+    int64_t bev, encoder_layers, depth, image_h, image_w, content_h, content_w, fpn_levels;
+    std::vector<int64_t> stages;
+    bool bgr;
+  };
+  for (const Official& o : {Official{"bevformer-tiny", 50, 3, 50, 480, 800, 450, 800, 1, {4}, false},
+                            Official{"bevformer-small", 150, 3, 101, 736, 1280, 720, 1280, 1, {4}, true},
+                            Official{"bevformer-base", 200, 6, 101, 928, 1600, 900, 1600, 4, {2, 3, 4}, true}}) {
+    SCOPED_TRACE(o.name);
+    const ModelConfig c = Preset(o.name);
+    EXPECT_EQ(c.name, o.name);
+    EXPECT_EQ(c.bev_h, o.bev);
+    EXPECT_EQ(c.bev_w, o.bev);
+    EXPECT_EQ(c.encoder_layers, o.encoder_layers);
+    EXPECT_EQ(c.backbone_depth, o.depth);
+    EXPECT_EQ(c.backbone_out_stages, o.stages);
+    EXPECT_EQ(c.fpn_levels, o.fpn_levels);
+    EXPECT_EQ(c.image_height, o.image_h);
+    EXPECT_EQ(c.image_width, o.image_w);
+    EXPECT_EQ(c.content_height, o.content_h);
+    EXPECT_EQ(c.content_width, o.content_w);
+    EXPECT_EQ(c.image_bgr, o.bgr);
+    EXPECT_EQ(c.image_std[0], o.bgr ? 1.0f : 58.395f);
+    EXPECT_EQ(c.embed_dims, 256);
+    EXPECT_EQ(c.ffn_dims, 512);
+    EXPECT_EQ(c.num_queries, 900);
+    EXPECT_EQ(c.decoder_layers, 6);
+    EXPECT_EQ(c.sca_points, 8);
+    EXPECT_EQ(c.pillar_points, 4);
+    EXPECT_TRUE(c.temporal_fusion);
+    EXPECT_EQ(c.temporal_module, TemporalModule::kSelfAttention);
+    EXPECT_EQ(c.tsa_heads, 8);
+    EXPECT_EQ(c.tsa_points, 4);
+    EXPECT_EQ(c.alignment, PrevBevAlignment::kBevFormer);
+    EXPECT_EQ(c.rotate_center, (std::array<float, 2>{100.0f, 100.0f}));
+    EXPECT_EQ(c.query_interaction, QueryInteraction::kSelfAttention);
+    EXPECT_FALSE(c.sca_query_pos);
+    EXPECT_EQ(c.pc_range, (std::array<float, 6>{-51.2f, -51.2f, -5.0f, 51.2f, 51.2f, 3.0f}));
+  }
+}
+
 TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"bev_height": 50})"), "bev_height: unknown field");
   EXPECT_EQ(ErrorOf(R"({"mamba": {"d_sate": 16}})"), "mamba.d_sate: unknown field");
@@ -250,7 +342,9 @@ TEST(ConfigJsonTest, ErrorsNameTheFieldPath) {
   EXPECT_EQ(ErrorOf(R"({"dropout": 1e39})"),
             "dropout: expected a number within float range, got 1e+39");
   EXPECT_EQ(ErrorOf(R"({"preset": 3})"), "preset: expected string, got integer");
-  EXPECT_CONTAINS(ErrorOf(R"({"preset": "huge"})"), "preset must be one of {tiny, base, small, tiny-e2e, base-e2e, small-e2e}");
+  EXPECT_CONTAINS(ErrorOf(R"({"preset": "huge"})"),
+                  "preset must be one of {tiny, base, small, tiny-e2e, base-e2e, small-e2e, "
+                  "bevformer-tiny, bevformer-small, bevformer-base}");
   EXPECT_EQ(ErrorOf("[]"), "config: expected object, got array");
   // Beyond int64: a double after ParseStrictJson, so not an integer field's value.
   EXPECT_EQ(ErrorOf(R"({"bev_h": 9223372036854775808})"), "bev_h: expected integer, got number");

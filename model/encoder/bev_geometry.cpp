@@ -86,3 +86,71 @@ torch::Tensor AlignPreviousBev(const torch::Tensor& prev_bev, const torch::Tenso
 }
 
 }  // namespace mambabev
+
+namespace mambabev {
+
+torch::Tensor YawChangeDegrees(const torch::Tensor& cur_to_prev) {
+  const torch::Tensor m = cur_to_prev.to(torch::kFloat32);
+  return torch::atan2(m.select(1, 1).select(1, 0), m.select(1, 0).select(1, 0)) * (180.0 / M_PI);
+}
+
+torch::Tensor RotatePreviousBev(const torch::Tensor& prev_bev, const torch::Tensor& angle_deg,
+                                const ModelConfig& config) {
+  const int64_t batch = prev_bev.size(0), channels = prev_bev.size(2);
+  const int64_t h = config.bev_h, w = config.bev_w;
+  // The inverse affine matrix (output pixel -> source pixel, both relative to the image centre),
+  // in double as torchvision computes it: rotation by -angle about the centre offset c.
+  const double cx = config.rotate_center[0] - 0.5 * static_cast<double>(w);
+  const double cy = config.rotate_center[1] - 0.5 * static_cast<double>(h);
+  const torch::Tensor angles = angle_deg.to(torch::kCPU, torch::kDouble).contiguous();
+  std::vector<float> theta;
+  for (int64_t b = 0; b < batch; ++b) {
+    const double rad = -angles[b].item<double>() * M_PI / 180.0;
+    double m[6] = {std::cos(rad), std::sin(rad), 0.0, -std::sin(rad), std::cos(rad), 0.0};
+    m[2] += m[0] * -cx + m[1] * -cy + cx;
+    m[5] += m[3] * -cx + m[4] * -cy + cy;
+    theta.insert(theta.end(), m, m + 6);
+  }
+  const auto f32 = torch::TensorOptions().dtype(torch::kFloat32).device(prev_bev.device());
+  const torch::Tensor thetas = torch::tensor(theta, f32).view({batch, 2, 3});
+  // Pixel centres relative to the image centre, [HW, 3] = (x, y, 1) in query order.
+  const torch::Tensor xs = torch::linspace(-0.5 * w + 0.5, 0.5 * w - 0.5, w, f32);
+  const torch::Tensor ys = torch::linspace(-0.5 * h + 0.5, 0.5 * h - 0.5, h, f32);
+  const torch::Tensor base = torch::stack({xs.view({1, w}).expand({h, w}), ys.view({h, 1}).expand({h, w}),
+                                           torch::ones({h, w}, f32)},
+                                          -1)
+                                 .view({1, h * w, 3});
+  const torch::Tensor half = torch::tensor({0.5f * static_cast<float>(w), 0.5f * static_cast<float>(h)}, f32);
+  const torch::Tensor grid =
+      base.expand({batch, h * w, 3}).bmm(thetas.transpose(1, 2) / half).view({batch, h, w, 2});
+  const torch::Tensor image = prev_bev.transpose(1, 2).reshape({batch, channels, h, w});
+  const auto dtype = image.scalar_type();
+  const bool widen = image.is_cpu() && (dtype == torch::kHalf || dtype == torch::kBFloat16);
+  namespace F = torch::nn::functional;
+  const torch::Tensor rotated = F::grid_sample(
+      widen ? image.to(torch::kFloat32) : image, widen ? grid : grid.to(dtype),
+      F::GridSampleFuncOptions().mode(torch::kNearest).padding_mode(torch::kZeros).align_corners(false));
+  return rotated.to(dtype).flatten(2).transpose(1, 2);
+}
+
+torch::Tensor BevFormerShift(const torch::Tensor& cur_to_prev, const ModelConfig& config) {
+  const torch::Tensor m = cur_to_prev.to(torch::kFloat32);
+  const torch::Tensor rot = m.narrow(1, 0, 3).narrow(2, 0, 3);     // [B, 3, 3]
+  const torch::Tensor trans = m.narrow(1, 0, 3).select(2, 3);      // [B, 3]
+  const torch::Tensor in_current = torch::matmul(rot.transpose(1, 2), trans.unsqueeze(-1)).squeeze(-1);
+  const torch::Tensor extent =
+      torch::tensor({config.pc_range[3] - config.pc_range[0], config.pc_range[4] - config.pc_range[1]},
+                    in_current.options());
+  return in_current.narrow(1, 0, 2) / extent;
+}
+
+torch::Tensor BevReferencePoints(const ModelConfig& config, const torch::Device& device) {
+  const auto opts = torch::TensorOptions().dtype(torch::kFloat32).device(device);
+  const int64_t h = config.bev_h, w = config.bev_w;
+  const torch::Tensor xs = torch::linspace(0.5, w - 0.5, w, opts) / static_cast<double>(w);
+  const torch::Tensor ys = torch::linspace(0.5, h - 0.5, h, opts) / static_cast<double>(h);
+  return torch::stack({xs.view({1, w}).expand({h, w}), ys.view({h, 1}).expand({h, w})}, -1)
+      .reshape({h * w, 2});
+}
+
+}  // namespace mambabev

@@ -35,3 +35,34 @@ torch::Tensor AlignPreviousBev(const torch::Tensor& prev_bev, const torch::Tenso
                                const ModelConfig& config);
 
 }  // namespace mambabev
+
+namespace mambabev {
+
+// ---- BEVFormer's alignment (PerceptionTransformer.get_bev_features in BEVFormer) ------------
+// The previous map is rotated by the yaw change about config.rotate_center, and the temporal
+// self-attention samples it at each cell's reference point plus the ego translation. Together
+// they map a static point exactly (up to the nearest-neighbour rounding), whatever the grid's
+// axes, since both are taken from cur_to_prev in the grid's own frame.
+
+// Yaw of the current ego frame relative to the previous one, degrees counter-clockwise (the
+// rotation part of cur_to_prev [B, 4, 4] about z): [B] float32. BEVFormer's can_bus[-1].
+torch::Tensor YawChangeDegrees(const torch::Tensor& cur_to_prev);
+
+// torchvision's rotate(image, angle, center=rotate_center) on prev_bev [B, HW, C] seen as an
+// image of bev_h rows and bev_w columns (row iy, column ix): nearest-neighbour, zeros where the
+// source falls outside, angle_deg [B] counter-clockwise as displayed (row 0 on top). The
+// inverse affine matrix and sampling grid are built as torchvision builds them (float32 grid,
+// align_corners=false), so the nearest cells chosen are the same.
+torch::Tensor RotatePreviousBev(const torch::Tensor& prev_bev, const torch::Tensor& angle_deg,
+                                const ModelConfig& config);
+
+// BEVFormer's `shift`: the ego translation since the previous frame, in the current frame, over
+// the grid's extent: [B, 2] = (t_x / (x_max - x_min), t_y / (y_max - y_min)) with
+// t = R^T * (translation of cur_to_prev), R its rotation. Float32.
+torch::Tensor BevFormerShift(const torch::Tensor& cur_to_prev, const ModelConfig& config);
+
+// The temporal self-attention's reference point of every cell in query order, normalised to
+// [0, 1]: ((ix + 0.5) / bev_w, (iy + 0.5) / bev_h): [HW, 2] float32 (BEVFormer's ref_2d).
+torch::Tensor BevReferencePoints(const ModelConfig& config, const torch::Device& device);
+
+}  // namespace mambabev

@@ -91,7 +91,8 @@ torch::Tensor SpatialCrossAttentionImpl::forward(const torch::Tensor& query,
   const torch::Tensor valid =
       torch::arange(max_len, order.options()).view({1, 1, -1}) < per_camera.unsqueeze(-1);
 
-  const torch::Tensor q = (query + query_pos).unsqueeze(1).expand({b, cams, hw, c});
+  const torch::Tensor q =
+      (query_pos.defined() ? query + query_pos : query).unsqueeze(1).expand({b, cams, hw, c});
   const torch::Tensor q_rebatch =
       q.gather(2, order.unsqueeze(-1).expand({b, cams, max_len, c})).reshape({b * cams, max_len, c});
   const torch::Tensor uv_rebatch =

@@ -38,7 +38,7 @@ class SpatialCrossAttentionImpl : public torch::nn::Module {
  public:
   SpatialCrossAttentionImpl(const ModelConfig& config, int64_t levels);
 
-  // query, query_pos: [B, HW, C]; features: [B, Ncam, S, C] (flattened levels, camera and
+  // query, query_pos: [B, HW, C] (query_pos undefined: none, as in BEVFormer); features: [B, Ncam, S, C] (flattened levels, camera and
   // level embeddings already added); projection from ProjectPillars. Returns [B, HW, C].
   torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& query_pos,
                         const torch::Tensor& features, const LevelShapes& shapes,

@@ -62,7 +62,7 @@ add_subdirectory(model)
 add_subdirectory(bench)
 
 if(NOT MAMBABEV_MODEL_ONLY)
-  foreach(dir scene proto server client tools tests deploy)
+  foreach(dir scene proto foxglove server client tools tests deploy)
     if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
       add_subdirectory(${dir})
     endif()

@@ -6,7 +6,7 @@ find_package(ZLIB REQUIRED)
 
 add_library(mambabev_mcap STATIC mcap_writer.cpp scene_recorder.cpp)
 target_include_directories(mambabev_mcap PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mambabev_mcap PUBLIC mambabev_proto PRIVATE ZLIB::ZLIB absl::strings)
+target_link_libraries(mambabev_mcap PUBLIC mambabev_proto PRIVATE mambabev_foxglove ZLIB::ZLIB)
 target_compile_options(mambabev_mcap PRIVATE ${MAMBABEV_WARNINGS})
 
 mambabev_add_unit_tests(mambabev_mcap ${CMAKE_CURRENT_SOURCE_DIR})

@@ -1,20 +1,15 @@
 // Records a scene as it was served into an MCAP file (mcap_writer.h) that Foxglove, Lichtblick
 // and Rerun open with no plug-in: JSON message encoding, Foxglove's schema names, and JSON
-// Schemas of the fields written.
+// Schemas of the fields written; the messages are foxglove/scene_messages.h's, as the server's
+// live viewer sends them.
 //
-// Topics (frame ids: "world" the global frame, "ego" the vehicle, each camera's name):
+// Topics:
 //   /tf                         foxglove.FrameTransform  world -> ego (the frame's ego pose) and
 //                                                        ego -> each camera (cam_to_ego)
 //   /<camera>/image             foxglove.CompressedImage the frame's JPEG or PNG bytes as sent
 //                                                        (raw RGB frames have none)
-//   /<camera>/calibration       foxglove.CameraCalibration  K as sent, P = [K | 0]
-//   /detections                 foxglove.SceneUpdate     one entity per detection in the ego
-//                                                        frame: a cube (colour per class; class,
-//                                                        score and attribute in its metadata), a
-//                                                        velocity arrow, a line strip per
-//                                                        forecast mode; the planned trajectory
-//                                                        and the ego box as entities of their
-//                                                        own; each update first deletes the last
+//   /<camera>/calibration       foxglove.CameraCalibration
+//   /detections                 foxglove.SceneUpdate     the result's detections, plan and ego
 // Every message's log and publish time is the frame's timestamp (ns).
 //
 // Threading: one thread at a time.

@@ -1,0 +1,377 @@
+// FoxgloveViewer against Boost.Beast WebSocket clients in the test: the protocol's messages and
+// their order, tenants and tokens, the viewer limit, read-only clients, and a viewer that stops
+// reading (skipped messages counted, the others served every one).
+#include "server/viewer/foxglove_viewer.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <unistd.h>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <nlohmann/json.hpp>
+
+#include "server/viewer/viewer_page.h"
+
+namespace mambabev::server {
+namespace {
+
+namespace asio = boost::asio;
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+using tcp = asio::ip::tcp;
+using nlohmann::json;
+
+FrameResult MakeResult(const std::string& session, int64_t frame_index, int detections) {
+  FrameResult r;
+  r.session_id = session;
+  r.frame_index = frame_index;
+  r.timestamp_us = 1'000'000 + frame_index * 500'000;
+  r.timings.total_us = 1000 + frame_index;
+  for (int i = 0; i < detections; ++i) {
+    Detection d;
+    d.label = i % 10;
+    d.class_name = "car";
+    d.score = 0.9f - 0.001f * i;
+    d.ego.center = {1.5 * i + frame_index, -0.5 * i, 0.8};
+    d.ego.size = {1.9, 4.5, 1.6};
+    d.ego.yaw = 0.1 * i;
+    r.detections.push_back(d);
+  }
+  return r;
+}
+
+// A binary message-data frame.
+struct MessageData {
+  uint32_t subscription = 0;
+  uint64_t receive_time_ns = 0;
+  json message;
+};
+
+// A synchronous viewer. Reads block: a missing message shows as the test's CTest timeout.
+class Client {
+ public:
+  // 101 when it connected (a refusal's status is HttpGet's to see). `receive_buffer_bytes` > 0 shrinks the
+  // socket's receive buffer before connecting, so a client that stops reading backs up soon.
+  int Connect(int port, const std::string& target = "/", const std::string& authorization = "",
+              int receive_buffer_bytes = 0) {
+    tcp::socket& socket = ws_.next_layer();
+    socket.open(tcp::v4());
+    if (receive_buffer_bytes > 0) {
+      socket.set_option(asio::socket_base::receive_buffer_size(receive_buffer_bytes));
+    }
+    socket.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
+    ws_.set_option(websocket::stream_base::decorator([authorization](websocket::request_type& r) {
+      r.set(http::field::sec_websocket_protocol, "foxglove.websocket.v1");
+      if (!authorization.empty()) r.set(http::field::authorization, authorization);
+    }));
+    websocket::response_type response;
+    beast::error_code ec;
+    ws_.handshake(response, "127.0.0.1", target, ec);
+    return ec ? 0 : static_cast<int>(response.result_int());
+  }
+
+  void Send(const json& message) {
+    ws_.text(true);
+    ws_.write(asio::buffer(message.dump()));
+  }
+  void SendBinary(const std::string& bytes) {
+    ws_.binary(true);
+    ws_.write(asio::buffer(bytes));
+  }
+
+  // The next text message.
+  json ReadText() {
+    beast::flat_buffer buffer;
+    ws_.read(buffer);
+    EXPECT_TRUE(ws_.got_text());
+    return json::parse(beast::buffers_to_string(buffer.data()));
+  }
+  // The next message, which must be message data.
+  MessageData ReadData() {
+    beast::flat_buffer buffer;
+    ws_.read(buffer);
+    EXPECT_TRUE(ws_.got_binary());
+    return ParseData(beast::buffers_to_string(buffer.data()));
+  }
+  // The next message: message data, or nullopt for a text message (stored in *text).
+  std::optional<MessageData> ReadAny(json* text) {
+    beast::flat_buffer buffer;
+    ws_.read(buffer);
+    const std::string bytes = beast::buffers_to_string(buffer.data());
+    if (ws_.got_text()) {
+      *text = json::parse(bytes);
+      return std::nullopt;
+    }
+    return ParseData(bytes);
+  }
+
+ private:
+  static MessageData ParseData(const std::string& bytes) {
+    MessageData data;
+    EXPECT_GE(bytes.size(), 13u);
+    EXPECT_EQ(bytes[0], 1);
+    for (int i = 0; i < 4; ++i) data.subscription |= uint32_t{uint8_t(bytes[1 + i])} << (8 * i);
+    for (int i = 0; i < 8; ++i) data.receive_time_ns |= uint64_t{uint8_t(bytes[5 + i])} << (8 * i);
+    data.message = json::parse(bytes.substr(13));
+    return data;
+  }
+
+  asio::io_context io_;
+  websocket::stream<tcp::socket> ws_{io_};
+};
+
+// What an upgrade request may offer.
+struct Upgrade {
+  bool subprotocol = true;
+  std::string authorization;
+};
+
+// GET `target` over plain HTTP, or as a WebSocket upgrade request: status and body (Beast's
+// client handshake keeps a refusal's response to itself).
+std::pair<int, std::string> HttpGet(int port, const std::string& target,
+                                    std::optional<Upgrade> upgrade = std::nullopt) {
+  asio::io_context io;
+  tcp::socket socket(io);
+  socket.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
+  http::request<http::empty_body> request(http::verb::get, target, 11);
+  request.set(http::field::host, "127.0.0.1");
+  if (upgrade) {
+    request.set(http::field::connection, "Upgrade");
+    request.set(http::field::upgrade, "websocket");
+    request.set(http::field::sec_websocket_key, "dGhlIHNhbXBsZSBub25jZQ==");
+    request.set(http::field::sec_websocket_version, "13");
+    if (upgrade->subprotocol) {
+      request.set(http::field::sec_websocket_protocol, "foxglove.websocket.v1");
+    }
+    if (!upgrade->authorization.empty()) {
+      request.set(http::field::authorization, upgrade->authorization);
+    }
+  }
+  http::write(socket, request);
+  beast::flat_buffer buffer;
+  http::response<http::string_body> response;
+  http::read(socket, buffer, response);
+  return {static_cast<int>(response.result_int()), response.body()};
+}
+
+class FoxgloveViewerTest : public ::testing::Test {
+ protected:
+  void StartViewer(ViewerOptions options = {}) {
+    options.listen_address = "127.0.0.1:0";
+    absl::StatusOr<std::unique_ptr<FoxgloveViewer>> started =
+        FoxgloveViewer::Start(options, &registry_);
+    ASSERT_TRUE(started.ok()) << started.status();
+    viewer_ = *std::move(started);
+  }
+  // A tokens file: tok-a names tenant alpha, tok-b tenant beta.
+  std::string TokensFile() {
+    const std::string path = ::testing::TempDir() + "viewer_tokens_" + std::to_string(getpid());
+    std::ofstream(path) << "tok-a alpha\ntok-b beta\n";
+    return path;
+  }
+  // Connects and reads serverInfo.
+  void Join(Client& client, const std::string& target = "/", const std::string& auth = "") {
+    ASSERT_EQ(client.Connect(viewer_->port(), target, auth), 101);
+    const json info = client.ReadText();
+    ASSERT_EQ(info["op"], "serverInfo");
+    EXPECT_EQ(info["name"], "mambabev-server");
+    EXPECT_EQ(info["capabilities"], json::array());
+  }
+
+  prometheus::Registry registry_;
+  std::unique_ptr<FoxgloveViewer> viewer_;
+};
+
+TEST_F(FoxgloveViewerTest, AdvertisesASessionStreamsItsScenesInOrderAndUnadvertisesIt) {
+  StartViewer();
+  Client client;
+  Join(client);
+  viewer_->Publish("", MakeResult("s1", 0, 3));
+  const json advertise = client.ReadText();
+  ASSERT_EQ(advertise["op"], "advertise");
+  ASSERT_EQ(advertise["channels"].size(), 1u);
+  const json& channel = advertise["channels"][0];
+  EXPECT_EQ(channel["topic"], "/sessions/s1/scene");
+  EXPECT_EQ(channel["encoding"], "json");
+  EXPECT_EQ(channel["schemaName"], "foxglove.SceneUpdate");
+  EXPECT_EQ(channel["schemaEncoding"], "jsonschema");
+  EXPECT_EQ(json::parse(channel["schema"].get<std::string>())["title"], "foxglove.SceneUpdate");
+  const uint32_t channel_id = channel["id"];
+
+  client.Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 7}, {"channelId", channel_id}}}}});
+  // The session's latest result first, then one per result in order.
+  for (int frame = 0; frame < 5; ++frame) {
+    if (frame > 0) viewer_->Publish("", MakeResult("s1", frame, 3 + frame));
+    const MessageData data = client.ReadData();
+    EXPECT_EQ(data.subscription, 7u);
+    EXPECT_EQ(data.receive_time_ns, uint64_t(1'000'000 + frame * 500'000) * 1000);
+    const json& entities = data.message["entities"];
+    ASSERT_EQ(entities.size(), size_t(3 + frame + 1));  // the detections, then the ego
+    for (int i = 0; i < 3 + frame; ++i) {
+      const json& cube = entities[i]["cubes"][0];
+      EXPECT_DOUBLE_EQ(cube["pose"]["position"]["x"].get<double>(), 1.5 * i + frame);
+      EXPECT_DOUBLE_EQ(cube["pose"]["position"]["y"].get<double>(), -0.5 * i);
+    }
+    EXPECT_EQ(entities.back()["id"], "ego");
+    EXPECT_EQ(entities.back()["metadata"][0]["value"], std::to_string(frame));
+  }
+  viewer_->EndSession("", "s1");
+  const json unadvertise = client.ReadText();
+  EXPECT_EQ(unadvertise["op"], "unadvertise");
+  EXPECT_EQ(unadvertise["channelIds"], json::array({channel_id}));
+}
+
+TEST_F(FoxgloveViewerTest, AViewerSeesOnlyItsTenantsSessionsAndAnUnknownTokenIsRefused) {
+  ViewerOptions options;
+  options.auth_tokens_file = TokensFile();
+  StartViewer(options);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/", Upgrade{}).first, 401);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/?token=tok-x", Upgrade{}).first, 401);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/", Upgrade{true, "Bearer tok-x"}).first, 401);
+  EXPECT_EQ(viewer_->refused_upgrades("unauthenticated"), 3);
+
+  Client alpha, beta;
+  Join(alpha, "/?token=tok-a");
+  Join(beta, "/", "Bearer tok-b");
+  viewer_->Publish("beta", MakeResult("b1", 0, 1));
+  viewer_->Publish("alpha", MakeResult("a1", 0, 2));
+  const json beta_channel = beta.ReadText()["channels"][0];
+  EXPECT_EQ(beta_channel["topic"], "/tenants/beta/sessions/b1/scene");
+  // beta's session came first: alpha's first advertisement is its own.
+  const json alpha_channel = alpha.ReadText()["channels"][0];
+  EXPECT_EQ(alpha_channel["topic"], "/tenants/alpha/sessions/a1/scene");
+
+  alpha.Send({{"op", "subscribe"},
+              {"subscriptions", {{{"id", 1}, {"channelId", beta_channel["id"]}}}}});
+  const json refused = alpha.ReadText();
+  EXPECT_EQ(refused["op"], "status");
+  EXPECT_EQ(refused["level"], 2);
+  EXPECT_EQ(refused["message"], "subscribe: no channel " + beta_channel["id"].dump());
+  alpha.Send({{"op", "subscribe"},
+              {"subscriptions", {{{"id", 2}, {"channelId", alpha_channel["id"]}}}}});
+  EXPECT_EQ(alpha.ReadData().message["entities"].size(), 3u);
+  viewer_->EndSession("beta", "b1");
+  viewer_->EndSession("alpha", "a1");
+  EXPECT_EQ(alpha.ReadText()["channelIds"], json::array({alpha_channel["id"]}));
+  EXPECT_EQ(beta.ReadText()["channelIds"], json::array({beta_channel["id"]}));
+}
+
+TEST_F(FoxgloveViewerTest, RefusesViewersPastTheLimitAndUpgradesWithoutTheSubprotocol) {
+  ViewerOptions options;
+  options.max_viewers = 2;
+  StartViewer(options);
+  Client first, second;
+  Join(first);
+  Join(second);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/", Upgrade{}).first, 503);
+  EXPECT_EQ(viewer_->refused_upgrades("viewer_limit"), 1);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/", Upgrade{false, ""}).first, 400);
+  EXPECT_EQ(viewer_->refused_upgrades("bad_request"), 1);
+}
+
+TEST_F(FoxgloveViewerTest, ClientsOnlyReadEveryOtherOperationIsAnsweredWithAnError) {
+  StartViewer();
+  Client client;
+  Join(client);
+  client.Send({{"op", "advertise"}, {"channels", {{{"id", 1}, {"topic", "/x"}}}}});
+  EXPECT_EQ(client.ReadText()["message"], "advertise is not supported: this server is read-only");
+  client.Send({{"op", "setParameters"}, {"parameters", json::array()}});
+  EXPECT_EQ(client.ReadText()["message"],
+            "setParameters is not supported: this server is read-only");
+  client.SendBinary(std::string("\x01\x01\x00\x00\x00{}", 7));
+  EXPECT_EQ(client.ReadText()["message"],
+            "binary client messages are not supported: this server is read-only");
+  client.Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 1}, {"channelId", 99}}}}});
+  EXPECT_EQ(client.ReadText()["message"], "subscribe: no channel 99");
+  client.Send(json("not an object"));
+  const json status = client.ReadText();
+  EXPECT_EQ(status["op"], "status");
+  EXPECT_EQ(status["level"], 2);
+  // Still served.
+  viewer_->Publish("", MakeResult("s1", 0, 1));
+  EXPECT_EQ(client.ReadText()["op"], "advertise");
+}
+
+TEST_F(FoxgloveViewerTest, AViewerThatStopsReadingSkipsMessagesAndTheOthersGetEveryOne) {
+  ViewerOptions options;
+  options.max_queued_messages = 2;
+  StartViewer(options);
+  Client fast, slow;
+  Join(fast);
+  ASSERT_EQ(slow.Connect(viewer_->port(), "/", "", 4096), 101);
+  ASSERT_EQ(slow.ReadText()["op"], "serverInfo");
+  constexpr int kDetections = 300;  // ~200 KB a message
+  viewer_->Publish("", MakeResult("s1", 0, kDetections));
+  const uint32_t channel = fast.ReadText()["channels"][0]["id"];
+  ASSERT_EQ(slow.ReadText()["channels"][0]["id"], channel);
+  for (Client* client : {&fast, &slow}) {
+    client->Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 1}, {"channelId", channel}}}}});
+    ASSERT_EQ(client->ReadData().message["entities"].size(), size_t(kDetections + 1));
+  }
+  // The slow viewer reads nothing more while the fast one takes every message (each result is
+  // published once the fast viewer has the previous one).
+  constexpr int kFrames = 60;  // ~12 MB: more than both sockets' buffers hold
+  for (int frame = 1; frame <= kFrames; ++frame) {
+    viewer_->Publish("", MakeResult("s1", frame, kDetections));
+    const MessageData data = fast.ReadData();
+    ASSERT_EQ(data.message["entities"].back()["metadata"][0]["value"], std::to_string(frame));
+  }
+  viewer_->EndSession("", "s1");
+  EXPECT_EQ(fast.ReadText()["op"], "unadvertise");
+  const int64_t skipped = viewer_->skipped_messages();
+  EXPECT_GT(skipped, 0);
+  // Every message the slow viewer did not skip arrives, in order, then the unadvertisement.
+  int received = 0;
+  int64_t last_frame = 0;
+  json text;
+  while (std::optional<MessageData> data = slow.ReadAny(&text)) {
+    const int64_t frame =
+        std::stoll(data->message["entities"].back()["metadata"][0]["value"].get<std::string>());
+    EXPECT_GT(frame, last_frame);
+    last_frame = frame;
+    ++received;
+  }
+  EXPECT_EQ(text["op"], "unadvertise");
+  EXPECT_EQ(received + skipped, kFrames);
+}
+
+TEST_F(FoxgloveViewerTest, ServesThePageAtTheRoot) {
+  StartViewer();
+  const auto [status, body] = HttpGet(viewer_->port(), "/");
+  EXPECT_EQ(status, 200);
+  EXPECT_EQ(body, std::string(ViewerPage()));
+  EXPECT_NE(body.find("foxglove.websocket.v1"), std::string::npos);
+  EXPECT_EQ(HttpGet(viewer_->port(), "/metrics").first, 404);
+}
+
+TEST_F(FoxgloveViewerTest, PublishKeepsNothingWithoutViewersAndAdvertisesLiveSessionsToANewOne) {
+  StartViewer();
+  viewer_->Publish("", MakeResult("before", 0, 1));  // nobody watches: dropped
+  Client first;
+  Join(first);
+  viewer_->Publish("", MakeResult("s1", 0, 1));
+  const uint32_t channel = first.ReadText()["channels"][0]["id"];
+  Client second;
+  Join(second);  // sees s1 (advertised at once), never "before"
+  const json advertise = second.ReadText();
+  ASSERT_EQ(advertise["channels"].size(), 1u);
+  EXPECT_EQ(advertise["channels"][0]["topic"], "/sessions/s1/scene");
+  EXPECT_EQ(advertise["channels"][0]["id"], channel);
+}
+
+}  // namespace
+}  // namespace mambabev::server

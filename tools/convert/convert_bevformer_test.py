@@ -301,5 +301,112 @@ class ConvertBevformerTest(unittest.TestCase):
         self.assertIn("cannot load checkpoint", stderr)
 
 
+def official_state_dict(preset):
+    """A checkpoint with every key and the official shape of BEVFormer's `preset` (as its
+    expected_keys say, with level_embeds' four rows), BatchNorm step counters and code_weights.
+    Values are zero-stride views (no memory) except where `values` marks them."""
+    state = collections.OrderedDict()
+    for key, shape in convert_bevformer.expected_keys(preset).items():
+        state[key] = torch.zeros(1).expand(convert_bevformer.checkpoint_shape(key, shape))
+        if key.endswith(".running_mean"):
+            state[key[:-len("running_mean")] + "num_batches_tracked"] = torch.tensor(5)
+    state["pts_bbox_head.code_weights"] = torch.ones(10)
+    return state
+
+
+TINY_TSA = TR + "encoder.layers.2.attentions.0.sampling_offsets.weight"
+TINY_DECODER_SA = TR + "decoder.layers.5.attentions.0.attn.in_proj_weight"
+
+
+class StrictPresetTest(unittest.TestCase):
+    """--preset: a whole BEVFormer checkpoint, every key mapped or named in an error."""
+
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.addCleanup(self.tmp.cleanup)
+        torch.manual_seed(3)
+        self.sd = official_state_dict("bevformer-tiny")
+        for key in (TINY_TSA, TINY_DECODER_SA, TR + "level_embeds", "img_backbone.conv1.weight"):
+            self.sd[key] = torch.randn(self.sd[key].shape)
+
+    def convert(self, sd, preset="bevformer-tiny"):
+        ckpt = os.path.join(self.tmp.name, "bevformer.pth")
+        torch.save({"meta": {"epoch": 24}, "state_dict": sd}, ckpt)
+        out = os.path.join(self.tmp.name, "model")
+        result = subprocess.run([sys.executable, SCRIPT, ckpt, out, "--preset", preset],
+                                capture_output=True, text=True)
+        summary = json.loads(result.stdout) if result.stdout.strip() else None
+        return result.returncode, summary, result.stderr, out
+
+    def test_every_key_of_an_official_checkpoint_maps(self):
+        rc, summary, stderr, out = self.convert(self.sd)
+        self.assertEqual(rc, 0, stderr)
+        with open(os.path.join(out, "config.json")) as f:
+            self.assertEqual(json.load(f), {"preset": "bevformer-tiny"})
+        tensors, metadata, _, _ = read_safetensors(os.path.join(out, "model.safetensors"))
+        expected = convert_bevformer.expected_keys("bevformer-tiny")
+        self.assertEqual(len(expected), 589)
+        self.assertEqual(set(tensors), set(expected))
+        for key, shape in expected.items():
+            self.assertEqual(list(tensors[key].shape), shape, key)
+        for key in (TINY_TSA, TINY_DECODER_SA, "img_backbone.conv1.weight"):
+            self.assertTrue(torch.equal(tensors[key], self.sd[key]), key)
+        # level_embeds: [4, 256] in the checkpoint, the one level's row kept.
+        self.assertEqual(list(self.sd[TR + "level_embeds"].shape), [4, 256])
+        self.assertEqual(list(tensors[TR + "level_embeds"].shape), [1, 256])
+        self.assertTrue(torch.equal(tensors[TR + "level_embeds"], self.sd[TR + "level_embeds"][:1]))
+        self.assertEqual(metadata["preset"], "bevformer-tiny")
+        dropped = {d["key"]: d["reason"] for d in summary["dropped"]}
+        self.assertEqual(len(dropped), 1 + sum(k.endswith(".num_batches_tracked") for k in self.sd))
+        self.assertIn("training only", dropped["pts_bbox_head.code_weights"])
+        self.assertEqual(summary["errors"], [])
+        self.assertEqual(summary["counts"]["mapped"], 589)
+
+    def test_left_over_missing_and_misshaped_keys_are_named(self):
+        del self.sd[TINY_TSA]
+        self.sd[TR + "encoder.layers.3.norms.0.weight"] = torch.zeros(256)
+        self.sd["img_backbone.fc.weight"] = torch.zeros(1000, 2048)
+        self.sd["pts_bbox_head.extra.num_batches_tracked"] = torch.tensor(1)
+        self.sd[TR + "cams_embeds"] = torch.zeros(5, 256)
+        rc, summary, stderr, out = self.convert(self.sd)
+        self.assertEqual(rc, 1)
+        self.assertFalse(os.path.exists(out))
+        self.assertEqual(sorted(summary["errors"]), sorted([
+            TINY_TSA + ": missing (BEVFormer's bevformer-tiny has it, shape [128, 512])",
+            TR + "encoder.layers.3.norms.0.weight: not a key of BEVFormer's bevformer-tiny "
+                 "(left over)",
+            "img_backbone.fc.weight: not a key of BEVFormer's bevformer-tiny (left over)",
+            "pts_bbox_head.extra.num_batches_tracked: not a key of BEVFormer's bevformer-tiny "
+            "(left over)",
+            TR + "cams_embeds: shape [5, 256], BEVFormer's bevformer-tiny has [6, 256]"]))
+        self.assertIn("5 keys do not map onto bevformer-tiny; nothing written", stderr)
+        self.assertIn("  " + TINY_TSA + ": missing", stderr)
+
+    def test_small_and_base_backbones_cannot_be_mapped(self):
+        # BEVFormer-small and -base: R101 with DCNv2 in stages 3 and 4 (conv2.conv_offset).
+        for preset in ("bevformer-small", "bevformer-base"):
+            sd = official_state_dict(preset)
+            for stage, blocks in ((3, 23), (4, 3)):
+                for b in range(blocks):
+                    offset = f"img_backbone.layer{stage}.{b}.conv2.conv_offset."
+                    sd[offset + "weight"] = torch.zeros(1).expand(27, 256 * 2 ** (stage - 3), 3, 3)
+                    sd[offset + "bias"] = torch.zeros(27)
+            _, summary, errors = convert_bevformer.convert_strict(sd, preset)
+            self.assertEqual(len(errors), 2 * 26, preset)
+            self.assertTrue(all(": cannot be mapped: deformable convolution (DCNv2)" in e
+                                for e in errors), errors[0])
+            self.assertIn("img_backbone.layer3.22.conv2.conv_offset.weight: cannot be mapped",
+                          "\n".join(errors))
+            self.assertEqual(summary["counts"]["mapped"],
+                             len(convert_bevformer.expected_keys(preset)))
+
+    def test_preset_excludes_the_shared_parts_options(self):
+        result = subprocess.run([sys.executable, SCRIPT, "a.pth", "out", "--preset",
+                                 "bevformer-tiny", "--allow-unknown"], capture_output=True,
+                                text=True)
+        self.assertEqual(result.returncode, 2)
+        self.assertIn("--preset converts every key strictly", result.stderr)
+
+
 if __name__ == "__main__":
     unittest.main()

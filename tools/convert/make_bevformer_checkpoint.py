@@ -1,13 +1,16 @@
 #!/usr/bin/python3
 """Test fixture: turns a MambaBEV safetensors file into a BEVFormer-style mmcv checkpoint.
 
-    make_bevformer_checkpoint.py IN.safetensors OUT.pth
+    make_bevformer_checkpoint.py IN.safetensors OUT.pth [--whole]
 
 Keeps every tensor BEVFormer shares with MambaBEV under its name, drops MambaBEV's own parts
 (TemporalMamba and the Mamba query interaction) and adds what a real BEVFormer checkpoint has
 instead: temporal self-attention in each encoder layer's attentions.0, mmcv self-attention in each
 decoder layer's attentions.0 (unless the input already has it), BatchNorm step counters and
-code_weights, all inside {'meta': ..., 'state_dict': ...}. Needs torch and numpy only.
+code_weights, all inside {'meta': ..., 'state_dict': ...}. With --whole (a model of a bevformer-*
+preset, which has BEVFormer's every part) every tensor is kept, level_embeds gets the four rows of
+BEVFormer's checkpoints (the extra ones random) and the counters and code_weights are added.
+Needs torch and numpy only.
 """
 
 import json
@@ -39,9 +42,27 @@ def read_safetensors(path):
     return tensors
 
 
+CHECKPOINT_LEVEL_EMBEDS = 4  # BEVFormer's PerceptionTransformer default num_feature_levels
+
+
+def whole_checkpoint(ours):
+    state = dict(ours)
+    level_embeds = "pts_bbox_head.transformer.level_embeds"
+    rows = state[level_embeds]
+    extra = torch.randn(CHECKPOINT_LEVEL_EMBEDS - rows.shape[0], rows.shape[1])
+    state[level_embeds] = torch.cat([rows, extra])
+    for key in [k for k in ours if k.endswith(".running_mean")]:
+        state[key[:-len("running_mean")] + "num_batches_tracked"] = torch.tensor(7)
+    state["pts_bbox_head.code_weights"] = torch.ones(10)
+    return state
+
+
 def main(argv):
     src, dst = argv[1], argv[2]
     ours = read_safetensors(src)
+    if argv[3:] == ["--whole"]:
+        torch.save({"meta": {"epoch": 24}, "state_dict": whole_checkpoint(ours)}, dst)
+        return 0
     state = {k: v for k, v in ours.items() if not MAMBA_PARTS.match(k)}
     layers = sorted({int(m.group(2)) for k in ours
                      for m in [re.match(r".*\.(encoder|decoder)\.layers\.(\d+)\.", k)] if m})

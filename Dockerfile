@@ -70,7 +70,7 @@ RUN tools/setup.sh
 # log, server/core/log.h) and OpenSSL's libcrypto (SHA-256 of the weights and of bearer tokens,
 # base/sha256.h; libgrpc29 pulls libssl3 in too, named here so that the server's own need does not
 # rest on that) come from Debian in both variants.
-# nlohmann-json is header-only: nothing at run time.
+# nlohmann-json and Boost.Beast + Asio (the live viewer) are header-only: nothing at run time.
 
 FROM debian:bookworm-slim AS runtime-base
 ENV DEBIAN_FRONTEND=noninteractive

@@ -36,6 +36,8 @@
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
 #include "server/metrics/prometheus_metrics.h"
+#include "server/viewer/foxglove_viewer.h"
+#include "server/viewer/viewer_observer.h"
 
 ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC address, HOST:PORT (port 0: any free port)");
 ABSL_FLAG(std::string, server_id, "",
@@ -86,6 +88,13 @@ ABSL_FLAG(int64_t, shutdown_grace_ms, 10'000,
           "get up to 2 s more to write their last results");
 ABSL_FLAG(std::string, metrics_listen, "0.0.0.0:9464",
           "Prometheus /metrics address, HOST:PORT (empty: no metrics endpoint)");
+ABSL_FLAG(std::string, viewer_listen, "",
+          "live viewer address, HOST:PORT: the Foxglove WebSocket protocol and the viewer page at / "
+          "(docs/viewer.md; empty: no viewer)");
+ABSL_FLAG(int, max_viewers, 16, "with --viewer_listen: connected viewers at most (more: HTTP 503)");
+ABSL_FLAG(int, viewer_queue_messages, 16,
+          "with --viewer_listen: messages queued for one viewer; a result finding them full is "
+          "skipped for that viewer");
 ABSL_FLAG(std::string, tls_cert_file, "", "server certificate chain, PEM (with --tls_key_file: TLS)");
 ABSL_FLAG(std::string, tls_key_file, "", "server private key, PEM");
 ABSL_FLAG(std::string, tls_client_ca_file, "",
@@ -356,7 +365,19 @@ absl::Status LoadOrStop(MambaBevServer& server, const ModelLoaderOptions& loader
   return result.get();
 }
 
-// A part that could not start (`component`: grpc, metrics); returns the exit code.
+// --viewer_listen: the live viewer (with --auth_tokens_file's tokens), its metrics in `registry`;
+// null when the flag is empty.
+absl::StatusOr<std::unique_ptr<FoxgloveViewer>> StartViewer(prometheus::Registry* registry) {
+  ViewerOptions options;
+  options.listen_address = absl::GetFlag(FLAGS_viewer_listen);
+  if (options.listen_address.empty()) return nullptr;
+  options.max_viewers = absl::GetFlag(FLAGS_max_viewers);
+  options.max_queued_messages = absl::GetFlag(FLAGS_viewer_queue_messages);
+  options.auth_tokens_file = absl::GetFlag(FLAGS_auth_tokens_file);
+  return FoxgloveViewer::Start(options, registry);
+}
+
+// A part that could not start (`component`: grpc, metrics, viewer); returns the exit code.
 int StartFailed(const char* component, const absl::Status& status) {
   Log(LogLevel::kError, "start_failed", {{"component", component}, {"error", status.ToString()}});
   return 1;
@@ -424,8 +445,17 @@ int Run() {
     Log(LogLevel::kInfo, "metrics_listening",
         {{"port", metrics_endpoint->port()}, {"path", "/metrics"}});
   }
+  absl::StatusOr<std::unique_ptr<FoxgloveViewer>> viewer = StartViewer(metrics.registry().get());
+  if (!viewer.ok()) return StartFailed("viewer", viewer.status());
+  std::optional<ViewerObserver> viewer_observer;
+  if (*viewer != nullptr) {
+    viewer_observer.emplace(viewer->get(), &metrics);
+    Log(LogLevel::kInfo, "viewer_listening", {{"port", (*viewer)->port()}, {"path", "/"}});
+  }
+  ServerObserver* observer = &metrics;
+  if (viewer_observer) observer = &*viewer_observer;
   absl::StatusOr<std::unique_ptr<MambaBevServer>> server =
-      MambaBevServer::Start(*options, &metrics);
+      MambaBevServer::Start(*options, observer);
   if (!server.ok()) return StartFailed("grpc", server.status());
   Log(LogLevel::kInfo, "listening", {{"port", (*server)->port()}});
   absl::Status attached = LoadOrStop(**server, *loader, signals);

@@ -14,6 +14,7 @@ PACKAGES=(
   prometheus-cpp-dev libmicrohttpd-dev libhiredis-dev
   libgtest-dev libgmock-dev
   nlohmann-json3-dev libssl-dev libspdlog-dev
+  libboost-dev chromium
   prometheus openssl curl yamllint haproxy redis-server
   clang libclang-rt-14-dev
   python3-torch python3-torchvision python3-numpy python3-grpcio python3-grpc-tools python3-protobuf python3-pil

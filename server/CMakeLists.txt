@@ -3,6 +3,7 @@
 add_subdirectory(core)
 add_subdirectory(grpc)
 add_subdirectory(metrics)
+add_subdirectory(state)
 add_subdirectory(viewer)
 
 find_package(absl REQUIRED)

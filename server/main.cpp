@@ -36,6 +36,7 @@
 #include "server/grpc/mambabev_server.h"
 #include "server/metrics/metrics_http_server.h"
 #include "server/metrics/prometheus_metrics.h"
+#include "server/state/redis_state_backend.h"
 #include "server/viewer/foxglove_viewer.h"
 #include "server/viewer/viewer_observer.h"
 
@@ -76,6 +77,15 @@ ABSL_FLAG(std::string, state_location, "device",
           "where sessions' BEV maps are kept: device (the model's; no copies per frame) or host "
           "(CPU memory; frees device memory)");
 ABSL_FLAG(int64_t, session_idle_ttl_s, 60, "sessions idle longer are ended (s)");
+ABSL_FLAG(std::string, session_state_redis, "",
+          "HOST:PORT of a Redis server keeping sessions' state for other replicas: written on "
+          "drain (and every --session_state_sync_every frames), read for an unknown session "
+          "(empty: off)");
+ABSL_FLAG(int, session_state_sync_every, 0,
+          "with --session_state_redis: also write a session's state every N committed frames "
+          "(0: only on drain)");
+ABSL_FLAG(int64_t, session_state_timeout_ms, 200,
+          "with --session_state_redis: deadline of each Redis connect and command (ms)");
 ABSL_FLAG(std::string, when_full, "evict", "new session when full: evict (LRU idle) or refuse");
 ABSL_FLAG(int64_t, max_history_gap_us, 2'000'000, "history resets beyond this time gap (us)");
 ABSL_FLAG(double, max_history_jump_m, 20.0, "history resets beyond this ego jump (m)");
@@ -131,6 +141,27 @@ std::string ServerIdFromFlag() {
   return gethostname(host, sizeof(host) - 1) == 0 ? std::string(host) : std::string("unknown");
 }
 
+// --session_state_*: the Redis backend of the session state tier, or none.
+absl::Status StateTierFromFlags(SessionPersistenceOptions* tier) {
+  const std::string address = absl::GetFlag(FLAGS_session_state_redis);
+  tier->sync_every_frames = absl::GetFlag(FLAGS_session_state_sync_every);
+  if (tier->sync_every_frames < 0) {
+    return InvalidFlagValue("session_state_sync_every", "a non-negative number of frames",
+                            absl::StrCat(tier->sync_every_frames));
+  }
+  if (address.empty()) return absl::OkStatus();
+  RedisStateOptions redis;
+  redis.timeout_ms = absl::GetFlag(FLAGS_session_state_timeout_ms);
+  if (redis.timeout_ms <= 0) {
+    return InvalidFlagValue("session_state_timeout_ms", "positive milliseconds",
+                            absl::StrCat(redis.timeout_ms));
+  }
+  absl::Status parsed = ParseRedisAddress(address, &redis);
+  if (!parsed.ok()) return InvalidFlagValue("session_state_redis", "HOST:PORT", address);
+  tier->backend = [redis] { return std::make_unique<RedisStateBackend>(redis); };
+  return absl::OkStatus();
+}
+
 absl::StatusOr<ServerOptions> OptionsFromFlags() {
   ServerOptions o;
   o.listen_address = absl::GetFlag(FLAGS_listen);
@@ -167,6 +198,8 @@ absl::StatusOr<ServerOptions> OptionsFromFlags() {
   if (!StateLocationFromName(absl::GetFlag(FLAGS_state_location)).has_value()) {
     return InvalidFlagValue("state_location", "device or host", absl::GetFlag(FLAGS_state_location));
   }
+  absl::Status tier = StateTierFromFlags(&o.state_tier);
+  if (!tier.ok()) return tier;
   const std::string when_full = absl::GetFlag(FLAGS_when_full);
   if (when_full == "evict") {
     o.sessions.when_full = SessionsFullPolicy::kEvictLruIdle;

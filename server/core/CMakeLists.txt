@@ -6,6 +6,7 @@ find_package(absl REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(JPEG REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(ZLIB REQUIRED)
 
 file(GLOB server_core_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(FILTER server_core_sources EXCLUDE REGEX "_test\\.cpp$")
@@ -14,7 +15,8 @@ add_library(mambabev_server_core STATIC ${server_core_sources})
 target_include_directories(mambabev_server_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mambabev_server_core
   PUBLIC mambabev_model absl::status absl::statusor absl::strings absl::synchronization absl::time
-  PRIVATE mambabev_base JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs spdlog::spdlog)
+  PRIVATE mambabev_base JPEG::JPEG opencv_core opencv_imgproc opencv_imgcodecs spdlog::spdlog
+          ZLIB::ZLIB)
 target_include_directories(mambabev_server_core PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_options(mambabev_server_core PRIVATE ${MAMBABEV_WARNINGS})
 target_precompile_headers(mambabev_server_core PRIVATE <torch/torch.h>)

@@ -9,6 +9,7 @@
 #include "server/core/detection_postprocess.h"
 #include "server/core/inference_model.h"
 #include "server/core/log.h"
+#include "server/core/session_persistence.h"
 #include "server/core/thread_pool.h"
 
 namespace mambabev::server {
@@ -77,19 +78,21 @@ absl::StatusOr<std::unique_ptr<Batcher>> Batcher::Create(const BatcherOptions& o
                                                          Preprocessor preprocessor,
                                                          std::unique_ptr<InferenceModel> model,
                                                          SessionStore* sessions,
-                                                         ServerObserver* observer, Clock* clock) {
+                                                         ServerObserver* observer, Clock* clock,
+                                                         SessionPersistence* persistence) {
   absl::Status valid = CheckOptions(options);
   if (!valid.ok()) return valid;
   if (model == nullptr || sessions == nullptr || observer == nullptr || clock == nullptr) {
     return absl::InvalidArgumentError("model, sessions, observer and clock must be non-null");
   }
   return std::unique_ptr<Batcher>(new Batcher(options, std::move(validator), std::move(preprocessor),
-                                              std::move(model), sessions, observer, clock));
+                                              std::move(model), sessions, observer, clock,
+                                              persistence));
 }
 
 Batcher::Batcher(const BatcherOptions& options, FrameValidator validator, Preprocessor preprocessor,
                  std::unique_ptr<InferenceModel> model, SessionStore* sessions,
-                 ServerObserver* observer, Clock* clock)
+                 ServerObserver* observer, Clock* clock, SessionPersistence* persistence)
     : options_(options),
       validator_(std::move(validator)),
       preprocessor_(std::move(preprocessor)),
@@ -97,7 +100,9 @@ Batcher::Batcher(const BatcherOptions& options, FrameValidator validator, Prepro
       sessions_(sessions),
       observer_(observer),
       clock_(clock),
+      persistence_(persistence),
       pool_(std::make_unique<ThreadPool>(options.preprocess_threads)),
+      restore_pool_(persistence != nullptr ? std::make_unique<ThreadPool>(1) : nullptr),
       worker_([this] { WorkerLoop(); }) {}
 
 Batcher::~Batcher() { Drain(absl::InfiniteFuture()); }
@@ -120,10 +125,11 @@ absl::Status Batcher::Submit(FrameRequest frame, Callback done, DecodedCallback 
                                                             : RejectReason::kInvalidFrame);
     return valid;
   }
-  return Admit(std::move(frame), std::move(done), std::move(decoded));
+  return Admit(std::move(frame), std::move(done), std::move(decoded), persistence_ != nullptr);
 }
 
-absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback decoded) {
+absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback decoded,
+                            bool may_restore) {
   absl::MutexLock lock(&mu_);
   if (draining_ || !status_.ok()) {
     observer_->OnRejected(RejectReason::kUnavailable);
@@ -149,6 +155,10 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
   RejectReason reason = RejectReason::kUnavailable;
   absl::StatusOr<SessionHandle> session =
       sessions_->Admit(frame, options_.max_queued_frames_per_session, &reason);
+  if (!session.ok() && reason == RejectReason::kUnknownSession && may_restore) {
+    TakeForRestoreLocked(std::move(frame), std::move(done), std::move(decoded));
+    return absl::OkStatus();
+  }
   if (!session.ok()) {
     observer_->OnRejected(reason);
     return session.status();
@@ -169,6 +179,54 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
   observer_->OnFramesInFlight(unfinished_);
   pool_->Schedule([this, raw] { Preprocess(raw); });
   return absl::OkStatus();
+}
+
+void Batcher::TakeForRestoreLocked(FrameRequest frame, Callback done, DecodedCallback decoded) {
+  ++queued_;
+  ++unfinished_;
+  observer_->OnQueueDepth(queued_);
+  observer_->OnFramesInFlight(unfinished_);
+  // The task owns the frame until it is admitted or answered; std::function needs a copyable
+  // callable, so the move-only parts travel in a shared holder.
+  struct Taken {
+    FrameRequest frame;
+    Callback done;
+    DecodedCallback decoded;
+  };
+  auto taken = std::make_shared<Taken>(Taken{std::move(frame), std::move(done), std::move(decoded)});
+  restore_pool_->Schedule([this, taken] {
+    RestoreAndAdmit(std::move(taken->frame), std::move(taken->done), std::move(taken->decoded));
+  });
+}
+
+void Batcher::RestoreAndAdmit(FrameRequest frame, Callback done, DecodedCallback decoded) {
+  std::optional<SessionSnapshot> snapshot = persistence_->Load(frame.tenant, frame.session_id);
+  if (snapshot.has_value()) {
+    RejectReason no_room = RejectReason::kSessionsFull;
+    const absl::Status restored = sessions_->Restore(*std::move(snapshot), &no_room);
+    if (restored.ok()) {
+      observer_->OnSessionStateLoad(StateLoadOutcome::kRestored);
+    } else if (absl::IsResourceExhausted(restored)) {
+      observer_->OnSessionStateLoad(StateLoadOutcome::kNoRoom);
+    }
+  }
+  {
+    absl::MutexLock lock(&mu_);
+    --queued_;  // admission counts the frame again
+    observer_->OnQueueDepth(queued_);
+  }
+  // Admit keeps the callbacks only when it takes the frame; on a refusal these copies answer it.
+  Callback answer = done;
+  DecodedCallback verdict = decoded;
+  absl::Status admitted = Admit(std::move(frame), std::move(done), std::move(decoded), false);
+  if (!admitted.ok()) {
+    if (verdict) verdict();
+    answer(std::move(admitted));
+  }
+  // Last: Drain waits for this, so the batcher outlives everything above.
+  absl::MutexLock lock(&mu_);
+  --unfinished_;
+  observer_->OnFramesInFlight(unfinished_);
 }
 
 void Batcher::Preprocess(PendingFrame* frame) {
@@ -315,6 +373,7 @@ void Batcher::RunBatch(Batch batch) {
           r.detections = ToFrameDetections(out.detections, f.request.options, f.request.ego_pose, clock);
           AttachPlans(out.plan, f.request, clock, r);
           r.used_history = steps[runnable[k]].use_history;
+          r.restored_history = steps[runnable[k]].restored;
           r.batch_size = static_cast<int>(samples.size());
           r.server_id = options_.server_id;
           frame_results.push_back(std::move(r));
@@ -350,6 +409,7 @@ void Batcher::RunBatch(Batch batch) {
         r.timings = Timings(f, picked, inference_us);
         outcomes[runnable[k]] = r;
         sessions_->CommitStep(f.session, f.request, steps[runnable[k]], (*results)[k].bev, std::move(r));
+        SyncToTier(f.session);
       }
     }
   }
@@ -365,6 +425,14 @@ void Batcher::RunBatch(Batch batch) {
     f.done(std::move(outcomes[i]));
   }
   FinishBatch(batch);
+}
+
+void Batcher::SyncToTier(const SessionHandle& session) {
+  if (persistence_ == nullptr || persistence_->options().sync_every_frames == 0) return;
+  std::optional<SessionSnapshot> snapshot = sessions_->Snapshot(session);
+  if (snapshot.has_value() && persistence_->SyncDue(snapshot->frames_processed)) {
+    persistence_->Save(*std::move(snapshot));
+  }
 }
 
 StageTimings Batcher::Timings(const PendingFrame& frame, absl::Time picked, int64_t inference_us) const {

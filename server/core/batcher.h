@@ -39,11 +39,20 @@
 // the worker is broken: every Submit gets UNAVAILABLE and frames still queued get UNAVAILABLE.
 // Readiness probes read it.
 //
+// State tier: with a SessionPersistence, a frame of an unknown session without start_of_scene is
+// taken (Submit answers OK) and its session looked up in the tier on the batcher's restore thread;
+// a snapshot found is restored into the session store (SessionStore::Restore) and the frame is
+// admitted as usual. Not found, or admission refuses it then: `decoded` and then `done` are called
+// on the restore thread with the refusal (FAILED_PRECONDITION "restart the scene", OUT_OF_RANGE,
+// RESOURCE_EXHAUSTED or UNAVAILABLE as for Submit). Frames being looked up count in
+// max_queued_frames. After each committed frame the worker hands the session's snapshot to the
+// tier when it is due (SessionPersistence::SyncDue).
+//
 // Cancellation: a frame whose FrameRequest::cancelled flag is set before it runs is answered
 // CANCELLED without being decoded or run; its session is left as if it had never been sent.
 //
 // Threading: Submit, status, queued_frames and Drain may be called from any thread. Callbacks run
-// on the inference worker thread: they must be cheap and must not block (e.g. start a gRPC write);
+// on the inference worker thread (or the restore thread, above): they must be cheap and must not block (e.g. start a gRPC write);
 // they may call Submit but not Drain or the destructor. Preprocessing runs on its own pool, never
 // on the caller's or the worker's thread.
 #pragma once
@@ -72,6 +81,7 @@
 namespace mambabev::server {
 
 class InferenceModel;
+class SessionPersistence;
 class ThreadPool;
 
 struct BatcherOptions {
@@ -114,11 +124,13 @@ class Batcher {
   using DecodedCallback = std::function<void()>;
 
   // Starts the worker and the pool. INVALID_ARGUMENT naming the first invalid option or a missing
-  // dependency. `sessions`, `observer` and `clock` must outlive the batcher.
+  // dependency. `sessions`, `observer`, `clock` and `persistence` (null: no state tier) must
+  // outlive the batcher.
   static absl::StatusOr<std::unique_ptr<Batcher>> Create(
       const BatcherOptions& options, FrameValidator validator, Preprocessor preprocessor,
       std::unique_ptr<InferenceModel> model, SessionStore* sessions,
-      ServerObserver* observer = NoOpObserver(), Clock* clock = RealClock());
+      ServerObserver* observer = NoOpObserver(), Clock* clock = RealClock(),
+      SessionPersistence* persistence = nullptr);
   // Drain(absl::InfiniteFuture()) unless drained already.
   ~Batcher();
   Batcher(const Batcher&) = delete;
@@ -149,8 +161,15 @@ class Batcher {
 
   Batcher(const BatcherOptions& options, FrameValidator validator, Preprocessor preprocessor,
           std::unique_ptr<InferenceModel> model, SessionStore* sessions, ServerObserver* observer,
-          Clock* clock);
-  absl::Status Admit(FrameRequest frame, Callback done, DecodedCallback decoded);
+          Clock* clock, SessionPersistence* persistence);
+  // `may_restore`: an unknown session is looked up in the state tier (once per frame).
+  absl::Status Admit(FrameRequest frame, Callback done, DecodedCallback decoded, bool may_restore);
+  // Takes a frame of an unknown session for RestoreAndAdmit on the restore thread.
+  void TakeForRestoreLocked(FrameRequest frame, Callback done, DecodedCallback decoded)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void RestoreAndAdmit(FrameRequest frame, Callback done, DecodedCallback decoded);
+  // Hands the session's snapshot to the state tier when it is due.
+  void SyncToTier(const SessionHandle& session);
   void Preprocess(PendingFrame* frame);
   void MarkReadyLocked(const SessionState* session) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void WorkerLoop();
@@ -169,6 +188,7 @@ class Batcher {
   SessionStore* const sessions_;
   ServerObserver* const observer_;
   Clock* const clock_;
+  SessionPersistence* const persistence_;  // null: no state tier
 
   mutable absl::Mutex mu_;
   std::unordered_map<const SessionState*, SessionQueue> queues_ ABSL_GUARDED_BY(mu_);
@@ -186,6 +206,7 @@ class Batcher {
 
   absl::Mutex join_mu_;  // serialises concurrent Drain() calls' join
   std::unique_ptr<ThreadPool> pool_;
+  std::unique_ptr<ThreadPool> restore_pool_;  // one thread, with a state tier only
   std::thread worker_;
 };
 

@@ -106,6 +106,8 @@ struct FrameResult {
   int64_t timestamp_us = 0;
   std::vector<Detection> detections;  // descending score
   bool used_history = false;  // the previous BEV map was fused into this frame
+  // used_history, with a map another replica left in the state tier (SessionStore::Restore).
+  bool restored_history = false;
   int batch_size = 0;         // frames in the batch this one ran in
   std::string server_id;      // the server that ran it (BatcherOptions::server_id)
   StageTimings timings;

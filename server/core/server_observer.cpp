@@ -60,6 +60,42 @@ const char* ToString(HistoryResetReason reason) {
   return "unknown";
 }
 
+const char* ToString(StateLoadOutcome outcome) {
+  switch (outcome) {
+    case StateLoadOutcome::kRestored:
+      return "restored";
+    case StateLoadOutcome::kMissing:
+      return "missing";
+    case StateLoadOutcome::kCorrupt:
+      return "corrupt";
+    case StateLoadOutcome::kOtherModel:
+      return "other_model";
+    case StateLoadOutcome::kWrongSize:
+      return "wrong_size";
+    case StateLoadOutcome::kOtherSession:
+      return "other_session";
+    case StateLoadOutcome::kNoRoom:
+      return "no_room";
+    case StateLoadOutcome::kFailed:
+      return "failed";
+  }
+  return "unknown";
+}
+
+const char* ToString(StateSaveOutcome outcome) {
+  switch (outcome) {
+    case StateSaveOutcome::kSaved:
+      return "saved";
+    case StateSaveOutcome::kFailed:
+      return "failed";
+    case StateSaveOutcome::kDropped:
+      return "dropped";
+    case StateSaveOutcome::kUnsaved:
+      return "unsaved";
+  }
+  return "unknown";
+}
+
 absl::StatusCode StatusCodeOf(RejectReason reason) {
   switch (reason) {
     case RejectReason::kInvalidFrame:

@@ -49,10 +49,32 @@ enum class HistoryResetReason {
   kEgoJump,       // ego translation change > max_history_jump_m
 };
 
+// What a lookup in the session state tier (session_persistence.h) found for an unknown session.
+enum class StateLoadOutcome {
+  kRestored,      // a valid snapshot: the session continues with its history
+  kMissing,       // none stored (never saved, or expired)
+  kCorrupt,       // stored bytes that do not parse (SnapshotRefusal::kCorrupt)
+  kOtherModel,    // made by another model fingerprint
+  kWrongSize,     // a map of another size
+  kOtherSession,  // names another tenant or session
+  kNoRoom,        // valid, but the store had no room for the session
+  kFailed,        // the tier did not answer in time, or is down
+};
+
+// What became of one snapshot the server meant to write.
+enum class StateSaveOutcome {
+  kSaved,    // written
+  kFailed,   // the tier refused it, did not answer in time, or is down
+  kDropped,  // the writer's queue was full (a newer snapshot of the session may follow)
+  kUnsaved,  // the drain's deadline passed before it was written
+};
+
 // Stable snake_case names, for metric labels and logs ("queue_full", "idle_ttl", "time_gap").
 const char* ToString(RejectReason reason);
 const char* ToString(SessionEndReason reason);
 const char* ToString(HistoryResetReason reason);
+const char* ToString(StateLoadOutcome outcome);
+const char* ToString(StateSaveOutcome outcome);
 // The status code a refusal for `reason` carries.
 absl::StatusCode StatusCodeOf(RejectReason reason);
 
@@ -86,7 +108,8 @@ class ServerObserver {
   // One model call: its size (frames that ran) and its duration.
   virtual void OnBatch(int batch_size, int64_t inference_us) {}
   // Every accepted frame, exactly once, just before its callback: its final status and timings
-  // (zeros for stages it never reached).
+  // (zeros for stages it never reached). A frame taken for a state-tier lookup and then refused
+  // admission is reported by OnRejected instead, as if Submit had refused it.
   virtual void OnFrameFinished(const absl::Status& status, const StageTimings& timings) {}
   // Every successful result, per session in frame order, before the frame's own callback
   // (for WatchSession fan-out and GetLatest-style caches).
@@ -101,6 +124,10 @@ class ServerObserver {
   virtual void OnHistoryReset(HistoryResetReason reason) {}
   // Live sessions and the state bytes charged for them, after every change.
   virtual void OnSessionCount(int sessions, int64_t state_bytes) {}
+  // A lookup in the session state tier ended (on the batcher's restore thread).
+  virtual void OnSessionStateLoad(StateLoadOutcome outcome) {}
+  // Snapshots written to (or not written to) the session state tier (writer or draining thread).
+  virtual void OnSessionStateSave(StateSaveOutcome outcome, int snapshots) {}
 
   // ---- transport events
   // A frame's result reached the wire: from result ready to the write's completion.

@@ -38,6 +38,7 @@ struct SessionState {
   at::Tensor bev;  // float32 or float16 [cells, embed_dims]; undefined before the first frame
   int64_t frames_processed = 0;
   std::shared_ptr<const FrameResult> last_result;
+  bool restored = false;  // `bev` came from the state tier and no frame has run on it yet
 };
 
 namespace {
@@ -290,6 +291,7 @@ absl::StatusOr<SessionStep> SessionStore::BeginStep(const SessionHandle& session
   step.frame_index = has_previous ? s.frame_index + 1 : 0;
   const bool continues = has_previous && step.reset == HistoryResetReason::kNone;
   step.use_history = continues && s.bev.defined();
+  step.restored = step.use_history && s.restored;
   if (step.use_history) step.prev_bev = s.bev.to(torch::kFloat);
   if (continues) step.cur_to_prev = CurrentToPrevious(*s.previous_pose, frame.ego_pose);
   step.can_bus = CanBusVector(frame.ego_pose, continues ? &*s.previous_pose : nullptr,
@@ -317,8 +319,70 @@ void SessionStore::CommitStep(const SessionHandle& session, const FrameRequest& 
   s.previous_pose = frame.ego_pose;
   s.previous_timestamp_us = frame.timestamp_us;
   s.frame_index = step.frame_index;
+  s.restored = false;
   ++s.frames_processed;
   s.last_result = std::make_shared<const FrameResult>(std::move(result));
+}
+
+std::optional<SessionSnapshot> SessionStore::Snapshot(const SessionHandle& session) const {
+  absl::ReaderMutexLock lock(&mu_);
+  const SessionState& s = *session;
+  if (s.ended || !s.bev.defined() || !s.previous_pose.has_value()) return std::nullopt;
+  SessionSnapshot snapshot;
+  snapshot.tenant = s.tenant;
+  snapshot.session_id = s.session_id;
+  snapshot.scene_start_timestamp_us = s.scene_start_timestamp_us;
+  snapshot.previous_timestamp_us = s.previous_timestamp_us;
+  snapshot.frame_index = s.frame_index;
+  snapshot.frames_processed = s.frames_processed;
+  snapshot.previous_pose = *s.previous_pose;
+  snapshot.bev = s.bev;  // CommitStep replaces the tensor, never writes into it
+  return snapshot;
+}
+
+std::vector<SessionSnapshot> SessionStore::SnapshotAll() const {
+  std::vector<SessionHandle> live;
+  {
+    absl::ReaderMutexLock lock(&mu_);
+    for (const auto& [key, session] : sessions_) live.push_back(session);
+  }
+  std::vector<SessionSnapshot> out;
+  for (const SessionHandle& session : live) {
+    std::optional<SessionSnapshot> snapshot = Snapshot(session);
+    if (snapshot.has_value()) out.push_back(*std::move(snapshot));
+  }
+  return out;
+}
+
+absl::Status SessionStore::Restore(SessionSnapshot snapshot, RejectReason* reason) {
+  absl::MutexLock lock(&mu_);
+  const Key key(snapshot.tenant, snapshot.session_id);
+  if (sessions_.count(key) > 0) {
+    return absl::AlreadyExistsError(absl::StrCat("session \"", snapshot.session_id, "\" is live"));
+  }
+  absl::Status room = MakeRoomLocked(snapshot.tenant, reason);
+  if (!room.ok()) return room;
+  const absl::Time now = clock_->Now();
+  auto session = std::make_shared<SessionState>();
+  session->tenant = snapshot.tenant;
+  session->session_id = snapshot.session_id;
+  session->created = now;
+  session->last_active = now;
+  session->rate_tokens = options_.rate_burst_frames();
+  session->rate_refilled = now;
+  session->scene_start_timestamp_us = snapshot.scene_start_timestamp_us;
+  session->previous_pose = snapshot.previous_pose;
+  session->previous_timestamp_us = snapshot.previous_timestamp_us;
+  session->frame_index = snapshot.frame_index;
+  session->frames_processed = snapshot.frames_processed;
+  session->bev = snapshot.bev.to(options_.fp16_state ? torch::kHalf : torch::kFloat);
+  session->restored = true;
+  sessions_.emplace(key, std::move(session));
+  ++tenant_sessions_[snapshot.tenant];
+  ++counters_.sessions_created;
+  observer_->OnSessionStarted();
+  SessionCountChangedLocked();
+  return absl::OkStatus();
 }
 
 void SessionStore::AbortStep(const SessionHandle& session) {

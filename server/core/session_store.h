@@ -60,6 +60,7 @@
 #include "server/core/clock.h"
 #include "server/core/frame.h"
 #include "server/core/server_observer.h"
+#include "server/core/session_snapshot.h"
 #include "server/core/tenant_quota.h"
 
 namespace mambabev::server {
@@ -134,6 +135,8 @@ using SessionHandle = std::shared_ptr<SessionState>;
 struct SessionStep {
   int64_t frame_index = 0;   // within the scene
   bool use_history = false;
+  // use_history, and the map came from the state tier (Restore) rather than this replica.
+  bool restored = false;
   HistoryResetReason reset = HistoryResetReason::kNone;
   at::Tensor prev_bev;       // float32 [bev cells, embed_dims] when use_history; else undefined
   Mat4 cur_to_prev = Identity4();
@@ -172,6 +175,18 @@ class SessionStore {
   // as unfinished (queue limits) until its AbortStep. Precondition: CommitStep and AbortStep are
   // called in the order the session's frames were admitted.
   void Retract(const SessionHandle& session, int64_t timestamp_us);
+
+  // ---- The state tier's side (session_persistence.h) ----------------------------------------
+  // The session's committed state (its map shared, not copied); none for an ended session or one
+  // without a committed map. model_fingerprint is left empty.
+  std::optional<SessionSnapshot> Snapshot(const SessionHandle& session) const;
+  // Snapshot() of every live session.
+  std::vector<SessionSnapshot> SnapshotAll() const;
+  // Creates the snapshot's session with its committed state, as if its frames had run here: its
+  // next frame must follow previous_timestamp_us and continues the scene with the map. Room is
+  // made as for a new session (Admit). ALREADY_EXISTS when the session is live (nothing changes);
+  // RESOURCE_EXHAUSTED when there is no room, with `reason`.
+  absl::Status Restore(SessionSnapshot snapshot, RejectReason* reason = nullptr);
 
   // ---- Queries (the caller's tenant; NOT_FOUND for absent and for other tenants' sessions) --
   absl::StatusOr<SessionInfo> Describe(const std::string& tenant, const std::string& session_id) const;

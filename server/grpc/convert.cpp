@@ -189,6 +189,7 @@ void ResultToProto(const FrameResult& result, v1::FrameResult* out) {
   out->set_timestamp_us(result.timestamp_us);
   out->mutable_status()->set_code(0);
   out->set_used_history(result.used_history);
+  out->set_restored_history(result.restored_history);
   out->set_batch_size(result.batch_size);
   out->set_server_id(result.server_id);
   v1::StageTimings* timings = out->mutable_timings();

@@ -191,11 +191,24 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
   absl::StatusOr<std::unique_ptr<SessionStore>> sessions =
       SessionStore::Create(session_options, clock_, &hub_);
   if (!sessions.ok()) return sessions.status();
+  std::unique_ptr<SessionPersistence> persistence;
+  if (options_.state_tier.backend) {
+    SessionPersistenceOptions tier = options_.state_tier;
+    tier.model_fingerprint = ModelFingerprint(config, weights_identity);
+    tier.cells = config.bev_h * config.bev_w;
+    tier.embed_dims = config.embed_dims;
+    tier.ttl_ms = std::max<int64_t>(1, session_options.idle_ttl_us / 1000);
+    absl::StatusOr<std::unique_ptr<SessionPersistence>> created =
+        SessionPersistence::Create(std::move(tier), &hub_);
+    if (!created.ok()) return created.status();
+    persistence = *std::move(created);
+  }
   absl::StatusOr<std::unique_ptr<Batcher>> batcher =
       Batcher::Create(options_.batcher, *std::move(validator), *std::move(preprocessor),
-                      std::move(model), sessions->get(), &hub_, clock_);
+                      std::move(model), sessions->get(), &hub_, clock_, persistence.get());
   if (!batcher.ok()) return batcher.status();
   sessions_ = *std::move(sessions);
+  persistence_ = std::move(persistence);
   batcher_ = *std::move(batcher);
   core_.batcher = batcher_.get();
   core_.sessions = sessions_.get();
@@ -206,11 +219,15 @@ absl::Status MambaBevServer::AttachModel(std::unique_ptr<InferenceModel> model,
   core_.model_info.set_session_capacity(sessions_->capacity());
   core_.model_info.set_state_location(ToString(state_location));
   // Maps kept in device memory are bounded by max_state_bytes there, not in the process's memory.
+  // The state tier holds up to max_pending_saves maps the store has replaced, plus the one being
+  // encoded (its float16 copy and the encoded value, each at most one fp32 map's bytes).
+  const int64_t tier_maps =
+      persistence_ == nullptr ? 0 : int64_t{options_.state_tier.max_pending_saves} + 2;
   memory_bound_ = ComputeMemoryBound(
       config, image_options,
-      state_in_host_memory
-          ? session_options.state_bytes_per_session() * int64_t{sessions_->capacity()}
-          : 0);
+      (state_in_host_memory ? session_options.state_bytes_per_session() * int64_t{sessions_->capacity()}
+                            : 0) +
+          tier_maps * config.bev_h * config.bev_w * config.embed_dims * int64_t{4});
   hub_.OnMemoryBound(memory_bound_);
   hub_.OnSessionCapacity(sessions_->capacity());
   service_.Attach(&core_);
@@ -303,6 +320,11 @@ bool MambaBevServer::Shutdown(absl::Time deadline) {
        {"grace_ms", std::max<int64_t>(0, absl::ToInt64Milliseconds(deadline - start))}});
   DrainReport drain;
   const bool drained = batcher_ == nullptr || batcher_->Drain(deadline, &drain);
+  if (persistence_ != nullptr) {
+    const StateSaveReport saved = persistence_->SaveAll(sessions_->SnapshotAll(), deadline);
+    Log(LogLevel::kInfo, "state_saved",
+        {{"saved", saved.saved}, {"failed", saved.failed}, {"unsaved", saved.unsaved}});
+  }
   service_.EndCalls(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
   // A drain that ran to (or past) its deadline must not cut off the results it just produced.
   const absl::Time flushed_by = absl::Now() + absl::Milliseconds(options_.result_flush_ms);

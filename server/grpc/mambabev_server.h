@@ -8,8 +8,11 @@
 //                   frame gets its result, or UNAVAILABLE if it had not started by `t`); open
 //                   streams finish UNAVAILABLE after their results, given up to
 //                   result_flush_ms past the drain to write them; grpc::Server::Shutdown then
-//                   cancels whatever is left. Logs drain_start (open streams, queued frames)
-//                   and drain_end (frames finished, answered UNAVAILABLE unstarted, refused;
+//                   cancels whatever is left. With the session state tier, every session's
+//                   snapshot is written after the drain and before the listener closes (so a
+//                   client that reaches another replica finds it), within `t`. Logs drain_start
+//                   (open streams, queued frames), state_saved (saved, failed, unsaved) and
+//                   drain_end (frames finished, answered UNAVAILABLE unstarted, refused;
 //                   elapsed). Called by the destructor if not before.
 // A housekeeping thread turns health NOT_SERVING when the worker breaks (Batcher::status), ends
 // WatchSession calls of sessions that no longer exist (a session ending between a call's check
@@ -38,6 +41,7 @@
 #include "server/core/inference_model.h"
 #include "server/core/preprocessor.h"
 #include "server/core/server_observer.h"
+#include "server/core/session_persistence.h"
 #include "server/core/session_store.h"
 #include "server/grpc/mambabev_service.h"
 #include "server/grpc/tenant_auth.h"
@@ -83,6 +87,9 @@ struct ServerOptions {
   BatcherOptions batcher;
   // bev_elements is set from the model by AttachModel.
   SessionStoreOptions sessions;
+  // The session state tier (session_persistence.h): off without a backend. model_fingerprint,
+  // cells, embed_dims and ttl_ms (the sessions' idle TTL) are set by AttachModel.
+  SessionPersistenceOptions state_tier;
   // camera_names, max_detections and the head flags are set from the model by AttachModel when
   // camera_names is empty (nuScenes names for a six-camera model).
   FrameValidatorOptions validator;
@@ -130,6 +137,7 @@ class MambaBevServer {
   WatchHub hub_;
   MambaBevService service_;
   std::unique_ptr<SessionStore> sessions_;
+  std::unique_ptr<SessionPersistence> persistence_;  // null: no state tier
   std::unique_ptr<Batcher> batcher_;
   ServiceCore core_;
   std::unique_ptr<grpc::Server> server_;

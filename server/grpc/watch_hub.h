@@ -89,6 +89,10 @@ class WatchHub final : public ServerObserver {
   void OnSessionCount(int sessions, int64_t state_bytes) override {
     next_->OnSessionCount(sessions, state_bytes);
   }
+  void OnSessionStateLoad(StateLoadOutcome outcome) override { next_->OnSessionStateLoad(outcome); }
+  void OnSessionStateSave(StateSaveOutcome outcome, int snapshots) override {
+    next_->OnSessionStateSave(outcome, snapshots);
+  }
   void OnResultWritten(int64_t write_us) override { next_->OnResultWritten(write_us); }
   void OnStreamCount(int streams) override { next_->OnStreamCount(streams); }
   void OnUnauthenticated() override { next_->OnUnauthenticated(); }

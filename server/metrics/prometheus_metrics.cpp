@@ -84,6 +84,14 @@ PrometheusMetrics::PrometheusMetrics()
                           .Name("mambabev_history_resets_total")
                           .Help("Frames run without their session's previous BEV map, by reason")
                           .Register(*registry_)),
+      state_loads_(prometheus::BuildCounter()
+                       .Name("mambabev_session_state_loads_total")
+                       .Help("Lookups of unknown sessions in the session state tier, by outcome")
+                       .Register(*registry_)),
+      state_saves_(prometheus::BuildCounter()
+                       .Name("mambabev_session_state_saves_total")
+                       .Help("Session snapshots meant for the session state tier, by outcome")
+                       .Register(*registry_)),
       worker_failures_(prometheus::BuildCounter()
                            .Name("mambabev_worker_failures_total")
                            .Help("Failed model calls (each fails its batch's frames)")
@@ -153,6 +161,16 @@ PrometheusMetrics::PrometheusMetrics()
                                     HistoryResetReason::kEgoJump}) {
     history_resets_.Add({{"reason", ToString(reason)}});
   }
+  for (StateLoadOutcome outcome :
+       {StateLoadOutcome::kRestored, StateLoadOutcome::kMissing, StateLoadOutcome::kCorrupt,
+        StateLoadOutcome::kOtherModel, StateLoadOutcome::kWrongSize, StateLoadOutcome::kOtherSession,
+        StateLoadOutcome::kNoRoom, StateLoadOutcome::kFailed}) {
+    state_loads_.Add({{"outcome", ToString(outcome)}});
+  }
+  for (StateSaveOutcome outcome : {StateSaveOutcome::kSaved, StateSaveOutcome::kFailed,
+                                   StateSaveOutcome::kDropped, StateSaveOutcome::kUnsaved}) {
+    state_saves_.Add({{"outcome", ToString(outcome)}});
+  }
   worker_healthy_.Set(1);
 }
 
@@ -196,6 +214,14 @@ void PrometheusMetrics::OnSessionEnded(const std::string& /*tenant*/,
                                        const std::string& /*session_id*/,
                                        SessionEndReason reason) {
   sessions_ended_.Add({{"reason", ToString(reason)}}).Increment();
+}
+
+void PrometheusMetrics::OnSessionStateLoad(StateLoadOutcome outcome) {
+  state_loads_.Add({{"outcome", ToString(outcome)}}).Increment();
+}
+
+void PrometheusMetrics::OnSessionStateSave(StateSaveOutcome outcome, int snapshots) {
+  state_saves_.Add({{"outcome", ToString(outcome)}}).Increment(snapshots);
 }
 
 void PrometheusMetrics::OnHistoryReset(HistoryResetReason reason) {

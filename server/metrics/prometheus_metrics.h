@@ -53,6 +53,8 @@ class PrometheusMetrics final : public ServerObserver {
                       SessionEndReason reason) override;
   void OnHistoryReset(HistoryResetReason reason) override;
   void OnSessionCount(int sessions, int64_t state_bytes) override;
+  void OnSessionStateLoad(StateLoadOutcome outcome) override;
+  void OnSessionStateSave(StateSaveOutcome outcome, int snapshots) override;
   void OnResultWritten(int64_t write_us) override;
   void OnStreamCount(int streams) override;
   void OnUnauthenticated() override;
@@ -83,6 +85,8 @@ class PrometheusMetrics final : public ServerObserver {
   prometheus::Counter& sessions_started_;
   prometheus::Family<prometheus::Counter>& sessions_ended_;
   prometheus::Family<prometheus::Counter>& history_resets_;
+  prometheus::Family<prometheus::Counter>& state_loads_;
+  prometheus::Family<prometheus::Counter>& state_saves_;
   prometheus::Counter& worker_failures_;
   prometheus::Gauge& worker_healthy_;
   prometheus::Gauge& serving_;

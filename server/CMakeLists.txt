@@ -8,6 +8,7 @@ add_subdirectory(viewer)
 
 find_package(absl REQUIRED)
 add_executable(mambabev-server main.cpp)
-target_link_libraries(mambabev-server PRIVATE mambabev_grpc mambabev_metrics mambabev_viewer mambabev_command_line
+target_link_libraries(mambabev-server PRIVATE mambabev_grpc mambabev_metrics mambabev_state mambabev_viewer
+                      mambabev_command_line
                       absl::flags)
 target_compile_options(mambabev-server PRIVATE ${MAMBABEV_WARNINGS})

@@ -46,6 +46,14 @@ target_compile_definitions(mambabev_e2e_replica_set_test PRIVATE
                            MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # 70-80 s on 2 shared cores: three replica sets, a kill and a rolling restart.
 set_tests_properties(mambabev_e2e_replica_set_test PROPERTIES TIMEOUT 180)
+# The session state tier on a real redis-server (Debian's redis-server): a rolling restart and a
+# kill -9 through HAProxy, and Redis killed under a stream.
+mambabev_add_e2e_test(mambabev_e2e_state_tier_test state_tier_test.cpp)
+add_dependencies(mambabev_e2e_state_tier_test mambabev-server)
+target_compile_definitions(mambabev_e2e_state_tier_test PRIVATE
+                           MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
+                           MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+set_tests_properties(mambabev_e2e_state_tier_test PROPERTIES TIMEOUT 240)
 # The Python client (client/python/) against the server binary: stubs generated from proto/ at run
 # time with Debian's grpc_tools. Exit status 77 (skipped) without the Python gRPC packages.
 add_test(NAME mambabev_e2e_python_client
@@ -90,3 +98,21 @@ add_test(NAME mambabev_sanitize_thread
          COMMAND ${PROJECT_SOURCE_DIR}/tools/sanitize.sh thread ${CMAKE_BINARY_DIR} 3)
 set_tests_properties(mambabev_sanitize_address mambabev_sanitize_thread PROPERTIES
                      TIMEOUT 1800 RUN_SERIAL TRUE)
+# The live viewer (server/viewer) through the Foxglove protocol's client library and through its
+# page in Debian's chromium, against the server binary on a synthetic scene: Node.js tests over
+# tools/node's packages (tools/setup.sh installs both). MAMBABEV_VIEWER_SCREENSHOT=FILE makes the
+# page test save its screenshot (docs/viewer.png).
+find_program(MAMBABEV_NODE node)
+if(MAMBABEV_NODE)
+  set(viewer_test_env
+      "MAMBABEV_SERVER_BINARY=$<TARGET_FILE:mambabev-server>"
+      "MAMBABEV_CLIENT_BINARY=$<TARGET_FILE:mambabev-client>"
+      "MAMBABEV_SCENE_BINARY=$<TARGET_FILE:mambabev-scene>"
+      "OMP_NUM_THREADS=2")
+  add_test(NAME mambabev_e2e_viewer_protocol_test
+           COMMAND ${MAMBABEV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_protocol_test.mjs)
+  add_test(NAME mambabev_e2e_viewer_page_test
+           COMMAND ${MAMBABEV_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_page_test.mjs)
+  set_tests_properties(mambabev_e2e_viewer_protocol_test mambabev_e2e_viewer_page_test PROPERTIES
+                       ENVIRONMENT "${viewer_test_env}" TIMEOUT 180)
+endif()

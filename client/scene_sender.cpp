@@ -247,6 +247,7 @@ class SceneRun {
       if (result.status().code() == 0) {
         ++counts_->ok;
         if (index > 0 && !result.used_history()) ++counts_->without_history;
+        if (result.restored_history()) ++counts_->restored;
       } else {
         ++counts_->failed;
       }

@@ -50,6 +50,8 @@ struct SceneCounts {
   int64_t failed = 0;   // final results with an error
   int64_t without_history = 0;  // OK results of frames after the scene's first that ran without
                                 // history (used_history false): the session restarted
+  int64_t restored = 0;         // OK results that continued the session on another replica from
+                                // the session state tier (restored_history)
   int64_t stream_restarts = 0;  // StreamScene calls opened after the first
   int64_t resent = 0;           // frame sends beyond each frame's first
 };

@@ -46,6 +46,14 @@ target_compile_definitions(mambabev_e2e_replica_set_test PRIVATE
                            MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # 70-80 s on 2 shared cores: three replica sets, a kill and a rolling restart.
 set_tests_properties(mambabev_e2e_replica_set_test PROPERTIES TIMEOUT 180)
+# The session state tier on a real redis-server (Debian's redis-server): a rolling restart and a
+# kill -9 through HAProxy, and Redis killed under a stream.
+mambabev_add_e2e_test(mambabev_e2e_state_tier_test state_tier_test.cpp)
+add_dependencies(mambabev_e2e_state_tier_test mambabev-server)
+target_compile_definitions(mambabev_e2e_state_tier_test PRIVATE
+                           MAMBABEV_SERVER_BINARY="$<TARGET_FILE:mambabev-server>"
+                           MAMBABEV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+set_tests_properties(mambabev_e2e_state_tier_test PROPERTIES TIMEOUT 240)
 # The Python client (client/python/) against the server binary: stubs generated from proto/ at run
 # time with Debian's grpc_tools. Exit status 77 (skipped) without the Python gRPC packages.
 add_test(NAME mambabev_e2e_python_client

@@ -142,3 +142,23 @@ if(MAMBABEV_SANITIZER STREQUAL "address")
   add_executable(make_frame_seeds ${root}/tests/fuzz/make_frame_seeds.cpp)
   target_link_libraries(make_frame_seeds PRIVATE grpc_sanitized)
 endif()
+
+# The live viewer (server/viewer): its io thread against the threads that publish results and the
+# test's client threads. It needs neither the core's sources nor the service: wire conversion and
+# the token table come as sources (instrumented), Beast is header-only, prometheus-cpp is Debian's.
+find_package(Boost REQUIRED)
+find_package(prometheus-cpp CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)
+add_executable(foxglove_viewer_test ${root}/server/viewer/foxglove_viewer_test.cpp
+               ${root}/server/viewer/foxglove_viewer.cpp
+               ${MAMBABEV_MAIN_BUILD}/server/viewer/viewer_page.cpp
+               ${root}/foxglove/scene_messages.cpp ${root}/server/grpc/convert.cpp
+               ${root}/server/grpc/tenant_auth.cpp ${root}/server/grpc/transport_security.cpp
+               ${test_objects})
+target_include_directories(foxglove_viewer_test PRIVATE ${root} ${TORCH_INCLUDE_DIRS})
+target_compile_options(foxglove_viewer_test PRIVATE ${sanitize} -pthread)
+target_link_options(foxglove_viewer_test PRIVATE ${sanitize})
+target_link_libraries(foxglove_viewer_test PRIVATE proto_messages prometheus-cpp::core
+                      Boost::headers OpenSSL::Crypto absl::status absl::statusor absl::strings
+                      absl::synchronization GTest::gtest GTest::gtest_main dl)
+set_target_properties(foxglove_viewer_test PROPERTIES ENABLE_EXPORTS ON)

@@ -6,7 +6,8 @@
 # build/demo/run: the BEV plots draw detections orange over the ground truth green), scores the
 # detections against the scene's ground truth with `mambabev-eval detection`, prints the
 # server's frame counters from /metrics, and stops the server with SIGTERM (it drains and exits
-# 0). Extra arguments go to the server.
+# 0). While it runs, the live viewer's page is at http://127.0.0.1:8765/ (docs/viewer.md). Extra
+# arguments go to the server.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tools/setup.sh
@@ -14,11 +15,13 @@ tools/setup.sh
 demo=build/demo
 port=50051
 metrics=9464
+viewer=8765
 rm -rf "$demo" && mkdir -p "$demo"
 # Seed 101: a held-out scene of docs/results.md (the default model trained on seed 1's scenes).
 build/bin/mambabev-scene synth --out="$demo/scene" --frames=20 --seed=101 --width=448 --height=252
 
-build/bin/mambabev-server --listen="127.0.0.1:$port" --metrics_listen="127.0.0.1:$metrics" "$@" \
+build/bin/mambabev-server --listen="127.0.0.1:$port" --metrics_listen="127.0.0.1:$metrics" \
+  --viewer_listen="127.0.0.1:$viewer" "$@" \
   2> >(tee "$demo/server.log" >&2) &
 server=$!
 trap 'kill -TERM "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true' EXIT
@@ -29,6 +32,7 @@ for _ in $(seq 1 600); do
   sleep 0.2
 done
 
+echo "== watch it live: http://127.0.0.1:$viewer/ (Foxglove Studio: ws://127.0.0.1:$viewer)"
 build/bin/mambabev-client stream --server="127.0.0.1:$port" --scene="$demo/scene" \
   --out="$demo/run" --video
 echo "== detections against the scene's ground truth"

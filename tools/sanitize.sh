@@ -3,12 +3,12 @@
 # (tests/sanitize) and runs them. Any failing test, sanitizer report, crash or hang exits non-zero.
 #
 #   tools/sanitize.sh address [MAIN_BUILD_DIR=build] [FUZZ_SECONDS=60]
-#     AddressSanitizer + UndefinedBehaviorSanitizer: the session store, batcher and validator
+#     AddressSanitizer + UndefinedBehaviorSanitizer: the session store, batcher, state tier and validator
 #     tests, the gRPC service and storm tests, the client's scene stream test, the live viewer's
 #     test (server/viewer), then the wire-frame fuzzer (conversion, validation, preprocessing)
 #     from a seed corpus of real frames for FUZZ_SECONDS.
 #   tools/sanitize.sh thread [MAIN_BUILD_DIR=build] [STORM_REPEATS=3]
-#     ThreadSanitizer: the session store, batcher, gRPC service and storm tests, the client's
+#     ThreadSanitizer: the session store, batcher, state tier, gRPC service and storm tests, the client's
 #     scene stream test and the live viewer's test, then the refused-and-accepted storm on eight
 #     streams STORM_REPEATS more times.
 set -euo pipefail
@@ -33,7 +33,8 @@ case "$variant" in
     seconds="${count:-60}"
     export ASAN_OPTIONS=abort_on_error=1:detect_leaks=1:strict_string_checks=1
     export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-    for test in session_store_test batcher_test batcher_log_test frame_validator_test grpc_service_test \
+    for test in session_store_test batcher_test batcher_log_test session_persistence_test \
+        frame_validator_test grpc_service_test \
         grpc_storm_test scene_stream_test scene_sender_test foxglove_viewer_test; do
       run "$test"
     done
@@ -50,7 +51,8 @@ case "$variant" in
     # Reports from inside the uninstrumented libraries (LibTorch, OpenMP, gRPC) are not ours;
     # every report that names a frame of this project's code fails the run.
     export TSAN_OPTIONS="halt_on_error=1:abort_on_error=1:second_deadlock_stack=1:ignore_noninstrumented_modules=1:suppressions=$PWD/tests/sanitize/tsan.supp"
-    for test in session_store_test batcher_test batcher_log_test grpc_service_test grpc_storm_test \
+    for test in session_store_test batcher_test batcher_log_test session_persistence_test \
+        grpc_service_test grpc_storm_test \
         scene_stream_test scene_sender_test foxglove_viewer_test; do
       run "$test"
     done

@@ -7,7 +7,9 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <atomic>
 #include <map>
+#include <thread>
 
 #include "server/core/batcher.h"
 #include "server/core/testing/fake_model.h"
@@ -63,11 +65,11 @@ class CountingObserver : public ServerObserver {
 // One replica: its store, tier and batcher over the shared MemoryStateStore.
 struct Replica {
   Replica(MemoryStateStore& shared, CountingObserver* observer, int sync_every,
-          const std::string& fingerprint = "model-1") {
+          const std::string& fingerprint = "model-1", int max_sessions = 2) {
     SessionStoreOptions so;
     so.bev_elements = kCells * kDims;
     so.reap_interval_us = 0;
-    so.max_sessions = 2;
+    so.max_sessions = max_sessions;
     so.when_full = SessionsFullPolicy::kRefuseNew;
     store = SessionStore::Create(so, RealClock(), observer).value();
     SessionPersistenceOptions po;
@@ -351,6 +353,48 @@ TEST(SessionPersistenceTest, TheWritersQueueIsBoundedAndKeepsTheNewestPerSession
   EXPECT_EQ(frames_stored("b"), 7);
   EXPECT_EQ(frames_stored("c"), 1);
   EXPECT_FALSE(redis.Value(SessionPersistence::KeyOf("", "d")).has_value());
+}
+
+// Many threads submit frames of sessions that are stored, missing or corrupt, while the replica
+// drains: every accepted frame gets exactly one answer, after its decoded verdict, and the drain
+// waits for the frames being looked up (run under TSan and ASan by tools/sanitize.sh).
+TEST(SessionPersistenceTest, ConcurrentLookupsAndADrainAnswerEveryAcceptedFrameOnce) {
+  MemoryStateStore redis;
+  CountingObserver seen;
+  constexpr int kThreads = 6;
+  constexpr int kPerThread = 12;
+  {
+    Replica a(redis, &seen, 0, "model-1", kThreads);
+    for (int t = 0; t < kThreads; t += 2) RunScene(a, "stored-" + std::to_string(t), 1);
+    a.Drain();
+  }
+  redis.Put(SessionPersistence::KeyOf("", "corrupt-1"), "junk");
+  Replica b(redis, &seen, 1, "model-1", kThreads);
+  std::atomic<int> accepted{0}, answers{0}, decoded_before{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      const std::string session =
+          t % 2 == 0 ? "stored-" + std::to_string(t) : t == 1 ? "corrupt-1" : "missing-" + std::to_string(t);
+      for (int i = 1; i <= kPerThread; ++i) {
+        auto decoded = std::make_shared<std::atomic<bool>>(false);
+        const absl::Status submitted = b.batcher->Submit(
+            Continuing(session, i),
+            [&, decoded](absl::StatusOr<FrameResult>) {
+              decoded_before += decoded->load() ? 1 : 0;
+              ++answers;
+            },
+            [decoded] { decoded->store(true); });
+        if (submitted.ok()) ++accepted;
+      }
+    });
+  }
+  std::thread drain([&] { b.batcher->Drain(absl::InfiniteFuture()); });
+  for (std::thread& t : threads) t.join();
+  drain.join();
+  EXPECT_EQ(answers.load(), accepted.load());
+  EXPECT_EQ(decoded_before.load(), accepted.load());
+  EXPECT_EQ(b.batcher->queued_frames(), 0);
 }
 
 TEST(SessionPersistenceTest, CreateValidatesOptions) {

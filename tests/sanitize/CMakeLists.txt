@@ -30,6 +30,8 @@ find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(GTest REQUIRED)
 find_package(spdlog REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 if(MAMBABEV_SANITIZER STREQUAL "address")
   set(sanitize -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
@@ -72,7 +74,7 @@ target_precompile_headers(core_sanitized PRIVATE <torch/torch.h>)
 target_link_options(core_sanitized PUBLIC ${sanitize})
 target_link_libraries(core_sanitized PUBLIC model_prebuilt absl::status absl::statusor
                       absl::strings absl::synchronization absl::time JPEG::JPEG opencv_core
-                      opencv_imgproc opencv_imgcodecs spdlog::spdlog)
+                      opencv_imgproc opencv_imgcodecs spdlog::spdlog ZLIB::ZLIB OpenSSL::Crypto)
 # Objects every test executable links whole: under TSan, the absl::Mutex definitions that
 # interpose Debian's (exported from the executable, so libgrpc's mutexes use them too).
 set(test_objects)
@@ -88,7 +90,8 @@ add_library(core_testing_sanitized STATIC ${root}/server/core/testing/fake_model
 target_link_libraries(core_testing_sanitized PUBLIC core_sanitized)
 target_precompile_headers(core_testing_sanitized REUSE_FROM core_sanitized)
 
-foreach(test session_store_test batcher_test batcher_log_test frame_validator_test)
+foreach(test session_store_test batcher_test batcher_log_test frame_validator_test
+             session_persistence_test)
   add_executable(${test} ${root}/server/core/${test}.cpp ${test_objects})
   target_link_libraries(${test} PRIVATE core_testing_sanitized GTest::gtest GTest::gtest_main dl)
   target_precompile_headers(${test} REUSE_FROM core_sanitized)

@@ -17,6 +17,13 @@ Asserts the properties the replica set depends on, which schema checks cannot se
   - each Deployment's session flags hold what they promise: mambabev-server --print_capacity, run
     with the Deployment's own args (weights are not read), reports a session capacity equal to
     --max_sessions, i.e. --max_state_bytes holds --max_sessions of the preset's BEV maps;
+  - the optional state tier (kubernetes/state-tier, a kustomize Component) patches that
+    Deployment with --session_state_redis naming its Redis Service and port, the server accepts
+    the patched args, and its Redis persists nothing, bounds its memory, evicts by TTL and runs
+    as non-root;
+  - the HAProxy Kubernetes objects (deploy/haproxy) load haproxy.cfg from their ConfigMap where
+    haproxy reads it, listen where haproxy.cfg binds, and haproxy.cfg resolves the headless
+    Service's gRPC port and checks /ready on its metrics port;
   - every dashboard panel has queries. With --dashboard-rules FILE, the dashboard's queries are
     written as a Prometheus rules file so that promtool can parse them.
 
@@ -169,7 +176,7 @@ def check_deployment(c, path, dep, gpu, server):
     else:
         c.check(gpus == 0 and device == "cpu", f"{name}: CPU only (--device={device}, no GPU)")
     return {"name": dep["metadata"]["name"], "labels": labels, "grpc_port": grpc_port,
-            "metrics_port_name": "metrics"}
+            "metrics_port_name": "metrics", "metrics_port": metrics_port, "args": args}
 
 
 def check_kubernetes(c, server):
@@ -229,6 +236,86 @@ def check_kubernetes(c, server):
               "<<.LabelMatchers>>" in r.get("metricsQuery", ""))
     c.check(ok, "prometheus-adapter: publishes mambabev_queue_depth per pod and namespace")
     return found
+
+
+def check_state_tier(c, server, deployment):
+    """kubernetes/state-tier: its patch, its Redis, and the server's acceptance of both."""
+    component = os.path.join(HERE, "kubernetes", "state-tier")
+    k = load_yaml(os.path.join(component, "kustomization.yaml"))[0]
+    c.check(k.get("kind") == "Component", "state-tier: is a kustomize Component")
+    objects = [o for r in k.get("resources", []) for o in load_yaml(os.path.join(component, r))]
+    by_kind = {}
+    for o in objects:
+        by_kind.setdefault(o["kind"], []).append(o)
+    added = []
+    for patch in k.get("patches", []):
+        target = patch.get("target", {})
+        if target.get("kind") == "Deployment" and target.get("name") == deployment["name"]:
+            added += [op["value"] for op in yaml.safe_load(patch["patch"])
+                      if op.get("op") == "add" and op.get("path", "").endswith("/args/-")]
+    address = flag(added, "session_state_redis")
+    if not c.check(address is not None,
+                   f"state-tier: patches Deployment/{deployment['name']} with --session_state_redis"):
+        return
+    host, port = address.rsplit(":", 1)
+    services = {o["metadata"]["name"]: o for o in by_kind.get("Service", [])}
+    svc = services.get(host)
+    c.check(svc is not None and any(p["port"] == int(port) for p in svc["spec"]["ports"]),
+            f"state-tier: --session_state_redis={address} is Service/{host}'s port")
+    sets = by_kind.get("StatefulSet", [])
+    if c.check(len(sets) == 1, "state-tier: one Redis StatefulSet"):
+        pod = sets[0]["spec"]["template"]["spec"]
+        redis = pod["containers"][0]
+        args = redis.get("args", [])
+        pairs = dict(zip(args[::2], args[1::2]))
+        c.check(pairs.get("--save") == "" and pairs.get("--appendonly") == "no",
+                "state-tier: Redis persists nothing (--save '', --appendonly no)")
+        c.check("--maxmemory" in pairs and pairs.get("--maxmemory-policy") == "volatile-ttl",
+                "state-tier: Redis bounds its memory and evicts the snapshots nearest expiry")
+        ports = {p["name"]: p["containerPort"] for p in redis.get("ports", [])}
+        c.check(ports.get("redis") == int(pairs.get("--port", "6379")),
+                "state-tier: Redis's container port is its --port")
+        sc = {**pod.get("securityContext", {}), **redis.get("securityContext", {})}
+        c.check(sc.get("runAsNonRoot") is True and sc.get("readOnlyRootFilesystem") is True,
+                "state-tier: Redis runs as non-root on a read-only root filesystem")
+    check_capacity(c, "state-tier: the patched Deployment", deployment["args"] + added, server)
+
+
+def check_haproxy_kubernetes(c, service, grpc_port, metrics_port):
+    """deploy/haproxy: the proxy's Kubernetes objects against haproxy.cfg and the replicas."""
+    here = os.path.join(HERE, "haproxy")
+    k = load_yaml(os.path.join(here, "kustomization.yaml"))[0]
+    objects = [o for r in k.get("resources", []) for o in load_yaml(os.path.join(here, r))]
+    cfg = open(os.path.join(here, "haproxy.cfg")).read()
+    bind = re.search(r"^\s*bind :(\d+) proto h2", cfg, re.M)
+    template = re.search(r"^\s*server-template \S+ \d+ (\S+):(\d+) .*\bport (\d+)", cfg, re.M)
+    c.check(template is not None and template.group(1) == service and
+            int(template.group(2)) == grpc_port and int(template.group(3)) == metrics_port,
+            f"haproxy.cfg: resolves {service}:{grpc_port} and checks /ready on port {metrics_port}")
+    maps = [g["name"] for g in k.get("configMapGenerator", []) if "haproxy.cfg" in g.get("files", [])]
+    deps = [o for o in objects if o["kind"] == "Deployment"]
+    if not c.check(len(deps) == 1 and len(maps) == 1,
+                   "haproxy: one Deployment and a ConfigMap made from haproxy.cfg"):
+        return
+    pod = deps[0]["spec"]["template"]["spec"]
+    ct = pod["containers"][0]
+    config_path = ct["args"][ct["args"].index("-f") + 1]
+    volumes = {v["name"]: v for v in pod.get("volumes", [])}
+    mounted = [m for m in ct.get("volumeMounts", [])
+               if volumes.get(m["name"], {}).get("configMap", {}).get("name") == maps[0]]
+    c.check(len(mounted) == 1 and
+            os.path.join(mounted[0]["mountPath"], "haproxy.cfg") == config_path,
+            f"haproxy: reads haproxy.cfg from its ConfigMap ({config_path})")
+    ports = {p["name"]: p["containerPort"] for p in ct.get("ports", [])}
+    c.check(bind is not None and ports.get("grpc") == int(bind.group(1)),
+            "haproxy: its container port is haproxy.cfg's bind port")
+    svc = [o for o in objects if o["kind"] == "Service"]
+    c.check(len(svc) == 1 and any(p.get("targetPort") in ("grpc", ports.get("grpc"))
+                                  for p in svc[0]["spec"]["ports"]),
+            "haproxy: its Service reaches the proxies' grpc port")
+    sc = {**pod.get("securityContext", {}), **ct.get("securityContext", {})}
+    c.check(sc.get("runAsNonRoot") is True and sc.get("readOnlyRootFilesystem") is True,
+            "haproxy: runs as non-root on a read-only root filesystem")
 
 
 def check_prometheus(c, metrics_port_name):
@@ -358,6 +445,9 @@ def main():
     check_prometheus(c, cpu.get("metrics_port_name", "metrics"))
     if "service" in cpu:
         check_envoy(c, cpu["service"], cpu["service_port"])
+        check_haproxy_kubernetes(c, cpu["service"], cpu["service_port"], cpu["metrics_port"])
+    if "args" in cpu:
+        check_state_tier(c, a.server, cpu)
     check_metric_names(c, server_metrics(c))
     check_dashboard(c, a.dashboard_rules)
     if c.failures:

@@ -10,11 +10,18 @@ multi_scale_deformable_attn_pytorch, with its batch of one and its tensor layout
 BEVFormer calls it. Weights are a dict of tensors under BEVFormer's own names.
 
     bevformer_reference.py layer OUT_DIR
+    bevformer_reference.py network OUT_DIR [IMAGE_HEIGHT IMAGE_WIDTH]
 
-writes OUT_DIR/bevformer_layer.safetensors for model/encoder/temporal_self_attention_test.cpp:
+`layer` writes OUT_DIR/bevformer_layer.safetensors for model/encoder/temporal_self_attention_test.cpp:
 `config.*` (the sizes, as 0-d tensors), the weights of one encoder layer under
 `layer.<BEVFormer name>`, the inputs under `input.*` and, per case, the reference outputs under
-`<case>.*`. Fixed seeds: the same file on every run. Needs torch, torchvision and numpy.
+`<case>.*`. `network` writes OUT_DIR/bevformer_network.safetensors for
+model/bevformer_network_test.cpp: the whole bevformer-tiny forward (BEVFormer.simple_test's
+path: ResNet-50, FPN, BEVFormerHead, PerceptionTransformer, DetectionTransformerDecoder with box
+refinement, NMSFreeCoder) on random weights (`weights.<BEVFormer name>`), six random images of
+the given padded size (bevformer-tiny's 480 x 800 by default), a first frame and a second one
+after a turn that reads the first frame's BEV map. Fixed seeds: the same file on every run.
+Needs torch, torchvision and numpy.
 """
 
 import json
@@ -301,17 +308,20 @@ def random_layer_weights(cfg, generator):
 
 
 def camera_rig(cams, img_h, img_w):
-    """lidar2img [1, cams, 4, 4]: pinhole cameras at 1.5 m, yawed 360/cams apart, looking out
-    horizontally (camera z forward, x right, y down)."""
+    """lidar2img [1, cams, 4, 4]: pinhole cameras at 1.5 m, yawed 360/cams apart (from 0.1 rad),
+    looking out horizontally (camera z forward, x right, y down). The odd yaw offset and focal
+    length keep the image borders off the BEV cells' exact diagonals, where a rounding would
+    decide whether a pillar is seen."""
     mats = []
     for i in range(cams):
-        yaw = 2 * np.pi * i / cams
+        yaw = 0.1 + 2 * np.pi * i / cams
         forward = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
         down = np.array([0.0, 0.0, -1.0])
         r = np.stack([right, down, forward])  # rows: camera axes in the lidar frame
         t = -r @ np.array([0.0, 0.0, 1.5])
-        k = np.array([[img_w / 2.0, 0, img_w / 2.0], [0, img_w / 2.0, img_h / 2.0], [0, 0, 1]])
+        f = 0.43 * img_w
+        k = np.array([[f, 0, img_w / 2.0], [0, f, img_h / 2.0], [0, 0, 1]])
         m = np.eye(4)
         m[:3, :3] = k @ r
         m[:3, 3] = k @ t
@@ -378,12 +388,259 @@ def write_layer_fixture(out_dir):
     write_safetensors(os.path.join(out_dir, "bevformer_layer.safetensors"), out)
 
 
+# ---- The whole bevformer-tiny network (BEVFormer.simple_test, batch of one) ---------------
+
+TINY = {"bev_h": 50, "bev_w": 50, "embed_dims": 256, "ffn_dims": 512, "tsa_heads": 8,
+        "tsa_points": 4, "sca_heads": 8, "sca_points": 8, "pillar_points": 4, "levels": 1,
+        "encoder_layers": 3, "decoder_layers": 6, "queries": 900, "classes": 10, "cams": 6,
+        "decoder_heads": 8, "decoder_points": 4, "max_num": 300,
+        "pc_range": [-51.2, -51.2, -5.0, 51.2, 51.2, 3.0],
+        "post_center_range": [-61.2, -61.2, -10.0, 61.2, 61.2, 10.0],
+        "rotate_center": [100, 100]}
+
+
+def inverse_sigmoid(x, eps=1e-5):
+    x = x.clamp(min=0, max=1)
+    return torch.log(x.clamp(min=eps) / (1 - x).clamp(min=eps))
+
+
+def image_features(w, images):
+    """images [N, 3, H, W] -> the FPN's one level [N, C, h, w] (ResNet-50 C5, mmdet FPN with
+    one input and one output)."""
+    import torchvision
+    net = torchvision.models.resnet50()
+    net.load_state_dict({k[len("img_backbone."):]: v for k, v in w.items()
+                         if k.startswith("img_backbone.")}, strict=False)
+    net.eval()
+    x = net.maxpool(net.relu(net.bn1(net.conv1(images))))
+    x = net.layer4(net.layer3(net.layer2(net.layer1(x))))
+    lateral = F.conv2d(x, w["img_neck.lateral_convs.0.conv.weight"],
+                       w["img_neck.lateral_convs.0.conv.bias"])
+    return F.conv2d(lateral, w["img_neck.fpn_convs.0.conv.weight"],
+                    w["img_neck.fpn_convs.0.conv.bias"], padding=1)
+
+
+def learned_positional_encoding(w, bev_h, bev_w):
+    x_embed = w["pts_bbox_head.positional_encoding.col_embed.weight"][torch.arange(bev_w)]
+    y_embed = w["pts_bbox_head.positional_encoding.row_embed.weight"][torch.arange(bev_h)]
+    pos = torch.cat((x_embed.unsqueeze(0).repeat(bev_h, 1, 1),
+                     y_embed.unsqueeze(1).repeat(1, bev_w, 1)), dim=-1)
+    return pos.permute(2, 0, 1).unsqueeze(0)  # [1, C, h, w]
+
+
+def can_bus_mlp(w, can_bus):
+    tr = "pts_bbox_head.transformer.can_bus_mlp."
+    x = F.relu(linear(w, tr + "0", can_bus))
+    x = F.relu(linear(w, tr + "2", x))
+    return F.layer_norm(x, (x.shape[-1],), w[tr + "norm.weight"], w[tr + "norm.bias"])
+
+
+def mmcv_multihead_attention(w, query, query_pos, heads):
+    """mmcv MultiheadAttention (batch_first=False): q = k = query + pos, v = query."""
+    identity = query
+    q = query + query_pos
+    out = F.multi_head_attention_forward(
+        q, q, query, q.shape[-1], heads, w["attn.in_proj_weight"], w["attn.in_proj_bias"],
+        None, None, False, 0.0, w["attn.out_proj.weight"], w["attn.out_proj.bias"],
+        training=False, need_weights=False)[0]
+    return identity + out
+
+
+def custom_ms_deformable_attention(w, query, value, query_pos, reference_points, shapes, heads,
+                                   points):
+    """query [Q, 1, C], value [S, 1, C] (batch_first=False); reference_points [1, Q, 1, 2]."""
+    identity = query
+    query = (query + query_pos).permute(1, 0, 2)
+    value = value.permute(1, 0, 2)
+    bs, nq, _ = query.shape
+    levels = len(shapes)
+    value = linear(w, "value_proj", value).view(bs, value.shape[1], heads, -1)
+    offsets = linear(w, "sampling_offsets", query).view(bs, nq, heads, levels, points, 2)
+    weights = linear(w, "attention_weights", query).view(bs, nq, heads, levels * points)
+    weights = weights.softmax(-1).view(bs, nq, heads, levels, points)
+    normalizer = torch.tensor([[wd, h] for h, wd in shapes], dtype=query.dtype)
+    locations = (reference_points[:, :, None, :, None, :]
+                 + offsets / normalizer[None, None, None, :, None, :])
+    out = multi_scale_deformable_attn(value, shapes, locations, weights)
+    out = linear(w, "output_proj", out).permute(1, 0, 2)
+    return out + identity
+
+
+def decoder(w, query, query_pos, bev, reference_points, cfg):
+    """DetectionTransformerDecoder with box refinement. query, query_pos [Q, 1, C]; bev [S, 1, C];
+    reference_points [1, Q, 3]. Returns (hidden states [L, Q, 1, C], references [L, 1, Q, 3])."""
+    c = query.shape[-1]
+    shapes = [(cfg["bev_h"], cfg["bev_w"])]
+    output, states, references = query, [], []
+    for lid in range(cfg["decoder_layers"]):
+        lw = sub(w, f"pts_bbox_head.transformer.decoder.layers.{lid}.")
+        ref_input = reference_points[..., :2].unsqueeze(2)
+        x = mmcv_multihead_attention(sub(lw, "attentions.0."), output, query_pos,
+                                     cfg["decoder_heads"])
+        x = F.layer_norm(x, (c,), lw["norms.0.weight"], lw["norms.0.bias"])
+        x = custom_ms_deformable_attention(sub(lw, "attentions.1."), x, bev, query_pos, ref_input,
+                                           shapes, cfg["decoder_heads"], cfg["decoder_points"])
+        x = F.layer_norm(x, (c,), lw["norms.1.weight"], lw["norms.1.bias"])
+        x = x + linear(lw, "ffns.0.layers.1", F.relu(linear(lw, "ffns.0.layers.0.0", x)))
+        output = F.layer_norm(x, (c,), lw["norms.2.weight"], lw["norms.2.bias"])
+        out_b = output.permute(1, 0, 2)
+        tmp = reg_branch(w, lid, out_b)
+        new_reference = torch.zeros_like(reference_points)
+        new_reference[..., :2] = tmp[..., :2] + inverse_sigmoid(reference_points[..., :2])
+        new_reference[..., 2:3] = tmp[..., 4:5] + inverse_sigmoid(reference_points[..., 2:3])
+        reference_points = new_reference.sigmoid()
+        states.append(output)
+        references.append(reference_points)
+    return torch.stack(states), torch.stack(references)
+
+
+def cls_branch(w, lid, x):
+    b = f"pts_bbox_head.cls_branches.{lid}."
+    c = x.shape[-1]
+    x = F.relu(F.layer_norm(linear(w, b + "0", x), (c,), w[b + "1.weight"], w[b + "1.bias"]))
+    x = F.relu(F.layer_norm(linear(w, b + "3", x), (c,), w[b + "4.weight"], w[b + "4.bias"]))
+    return linear(w, b + "6", x)
+
+
+def reg_branch(w, lid, x):
+    b = f"pts_bbox_head.reg_branches.{lid}."
+    return linear(w, b + "4", F.relu(linear(w, b + "2", F.relu(linear(w, b + "0", x)))))
+
+
+def nms_free_decode(cls_scores, bbox_preds, cfg):
+    """NMSFreeCoder.decode_single: [Q, classes], [Q, 10] -> boxes [K, 9], scores, labels, and
+    the query each came from."""
+    scores, indexes = cls_scores.sigmoid().view(-1).topk(cfg["max_num"])
+    labels = indexes % cfg["classes"]
+    queries = torch.div(indexes, cfg["classes"], rounding_mode="floor")
+    bbox_preds = bbox_preds[queries]
+    rot = torch.atan2(bbox_preds[..., 6:7], bbox_preds[..., 7:8])
+    boxes = torch.cat([bbox_preds[..., 0:2], bbox_preds[..., 4:5], bbox_preds[..., 2:3].exp(),
+                       bbox_preds[..., 3:4].exp(), bbox_preds[..., 5:6].exp(), rot,
+                       bbox_preds[..., 8:10]], dim=-1)
+    r = torch.tensor(cfg["post_center_range"])
+    mask = (boxes[..., :3] >= r[:3]).all(1) & (boxes[..., :3] <= r[3:]).all(1)
+    return boxes[mask], scores[mask], labels[mask], queries[mask]
+
+
+def network_forward(w, features, lidar2img, img_hw, can_bus, cfg, prev_bev=None, motion=None):
+    """One frame. features [N, C, h, w]; can_bus [18] (BEVFormer's); prev_bev [1, HW, C] or None;
+    motion (dx, dy, ego_angle_rad, dyaw_deg) from can_bus_motion. Returns (bev [1, HW, C], boxes,
+    scores, labels, queries)."""
+    bev_h, bev_w, c = cfg["bev_h"], cfg["bev_w"], cfg["embed_dims"]
+    tr = "pts_bbox_head.transformer."
+    bev_queries = w["pts_bbox_head.bev_embedding.weight"].unsqueeze(1)  # [HW, 1, C]
+    bev_pos = learned_positional_encoding(w, bev_h, bev_w).flatten(2).permute(2, 0, 1)
+    dx, dy, ego_angle, dyaw = motion if motion is not None else (0.0, 0.0, can_bus[-2].item(), 0.0)
+    shift = bev_shift(dx, dy, ego_angle, bev_h, bev_w, cfg["pc_range"])
+    if prev_bev is not None:
+        prev = rotate_prev_bev(prev_bev.permute(1, 0, 2), dyaw, bev_h, bev_w, cfg["rotate_center"])
+    else:
+        prev = None
+    bev_queries = bev_queries + can_bus_mlp(w, can_bus.view(1, 18))[None, :, :]
+    h, wd = features.shape[-2:]
+    feat = features.view(1, cfg["cams"], c, h, wd).flatten(3).permute(1, 0, 3, 2)
+    feat = feat + w[tr + "cams_embeds"][:, None, None, :]
+    feat = feat + w[tr + "level_embeds"][None, None, 0:1, :]
+    feat = feat.permute(0, 2, 1, 3)  # [cams, hw, 1, C]
+    layers = [sub(w, tr + f"encoder.layers.{n}.") for n in range(cfg["encoder_layers"])]
+    bev = encoder(layers, bev_queries, bev_pos, feat, [(h, wd)], lidar2img, img_hw, cfg,
+                  prev_bev=prev, shift=shift)  # [1, HW, C]
+    query_pos, query = torch.split(w["pts_bbox_head.query_embedding.weight"], c, dim=1)
+    query_pos, query = query_pos.unsqueeze(0), query.unsqueeze(0)
+    reference_points = linear(w, tr + "reference_points", query_pos).sigmoid()
+    states, references = decoder(w, query.permute(1, 0, 2), query_pos.permute(1, 0, 2),
+                                 bev.permute(1, 0, 2), reference_points, cfg)
+    last = cfg["decoder_layers"] - 1
+    hs = states[last].permute(1, 0, 2)  # [1, Q, C]
+    reference = inverse_sigmoid(references[last - 1])
+    outputs_class = cls_branch(w, last, hs)
+    tmp = reg_branch(w, last, hs)
+    tmp[..., 0:2] = (tmp[..., 0:2] + reference[..., 0:2]).sigmoid()
+    tmp[..., 4:5] = (tmp[..., 4:5] + reference[..., 2:3]).sigmoid()
+    pc = cfg["pc_range"]
+    tmp[..., 0:1] = tmp[..., 0:1] * (pc[3] - pc[0]) + pc[0]
+    tmp[..., 1:2] = tmp[..., 1:2] * (pc[4] - pc[1]) + pc[1]
+    tmp[..., 4:5] = tmp[..., 4:5] * (pc[5] - pc[2]) + pc[2]
+    return (bev, *nms_free_decode(outputs_class[0], tmp[0], cfg))
+
+
+def random_network_weights(cfg, generator):
+    """BEVFormer-tiny's keys (tools/convert's expected_keys, level_embeds with its four rows),
+    random: kaiming-scaled convolutions, BatchNorms near identity, 1/sqrt(fan_in) linears."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
+                                    "tools", "convert"))
+    import convert_bevformer
+    w = {}
+    for key, shape in convert_bevformer.expected_keys("bevformer-tiny").items():
+        shape = convert_bevformer.checkpoint_shape(key, shape)
+        if key.endswith("running_var"):
+            w[key] = 0.5 + torch.rand(shape, generator=generator)
+        elif key.endswith("running_mean") or (key.endswith(".bias") and "bn" in key):
+            w[key] = 0.1 * torch.randn(shape, generator=generator)
+        elif len(shape) == 4:
+            fan_in = shape[1] * shape[2] * shape[3]
+            w[key] = torch.randn(shape, generator=generator) * math.sqrt(2.0 / fan_in)
+        elif len(shape) == 2 and not key.endswith("embeds") and "embed" not in key:
+            w[key] = torch.randn(shape, generator=generator) / math.sqrt(shape[1])
+        elif len(shape) == 2:
+            w[key] = torch.randn(shape, generator=generator)
+        elif key.endswith(".weight") and ("norm" in key or "bn" in key or "downsample.1" in key
+                                          or ".1.weight" in key or ".4.weight" in key):
+            w[key] = 1 + 0.1 * torch.randn(shape, generator=generator)
+        else:
+            w[key] = 0.1 * torch.randn(shape, generator=generator)
+    for key in w:  # offsets of a few cells, as trained ones
+        if key.endswith("sampling_offsets.bias"):
+            w[key] = 2.0 * torch.randn(w[key].shape, generator=generator)
+    return w
+
+
+def write_network_fixture(out_dir, img_h, img_w):
+    cfg = dict(TINY)
+    g = torch.Generator().manual_seed(2024)
+    w = random_network_weights(cfg, g)
+    images = torch.randn(cfg["cams"], 3, img_h, img_w, generator=g)
+    lidar2img = camera_rig(cfg["cams"], img_h, img_w)
+    features = image_features(w, images)
+    can_bus = torch.randn(18, generator=g, dtype=torch.float64)
+    dx, dy, ego_angle, dyaw = can_bus_motion(PREV_POSE, TURN_POSE)
+    first = can_bus.clone()  # BEVFormer's first frame of a scene: no motion
+    first[:3] = 0
+    first[-2] = can_bus_motion(PREV_POSE, PREV_POSE)[2]
+    first[-1] = 0
+    second = can_bus.clone()
+    second[0], second[1], second[2], second[-2], second[-1] = dx, dy, 0.0, ego_angle, dyaw
+    img_hw = (img_h, img_w)
+    bev1, boxes1, scores1, labels1, queries1 = network_forward(w, features, lidar2img, img_hw,
+                                                               first.float(), cfg)
+    bev2, boxes2, scores2, labels2, queries2 = network_forward(
+        w, features, lidar2img, img_hw, second.float(), cfg, prev_bev=bev1,
+        motion=(dx, dy, ego_angle, dyaw))
+    out = {f"weights.{k}": v for k, v in w.items()}
+    out.update({"input.images": images, "input.lidar2img": lidar2img[0],
+                "input.can_bus_first": first.float(), "input.can_bus_turn": second.float(),
+                "input.prev_pose": torch.tensor(PREV_POSE, dtype=torch.float32),
+                "input.cur_pose": torch.tensor(TURN_POSE, dtype=torch.float32),
+                "first.bev": bev1[0], "first.boxes": boxes1, "first.scores": scores1,
+                "first.labels": labels1, "first.queries": queries1, "turn.bev": bev2[0],
+                "turn.boxes": boxes2, "turn.scores": scores2, "turn.labels": labels2,
+                "turn.queries": queries2})
+    os.makedirs(out_dir, exist_ok=True)
+    write_safetensors(os.path.join(out_dir, "bevformer_network.safetensors"), out)
+
+
 def main(argv):
-    if len(argv) != 3 or argv[1] != "layer":
-        sys.exit("usage: bevformer_reference.py layer OUT_DIR")
-    torch.set_num_threads(1)
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     with torch.no_grad():
-        write_layer_fixture(argv[2])
+        if len(argv) == 3 and argv[1] == "layer":
+            write_layer_fixture(argv[2])
+        elif len(argv) in (3, 5) and argv[1] == "network":
+            size = (int(argv[3]), int(argv[4])) if len(argv) == 5 else (480, 800)
+            write_network_fixture(argv[2], *size)
+        else:
+            sys.exit("usage: bevformer_reference.py layer OUT_DIR | "
+                     "network OUT_DIR [IMAGE_HEIGHT IMAGE_WIDTH]")
     return 0
 
 

@@ -91,7 +91,7 @@ double RelativeError(const torch::Tensor& actual, const torch::Tensor& expected)
   return ((actual - expected).abs().max() / expected.abs().max()).item<double>();
 }
 
-// Measured: 0 for TSA (the same operations in the same order), 2.6e-6 for two layers; the
+// Measured: 0 for TSA (the same operations in the same order), 4.4e-6 for two layers; the
 // equivalence bar is 1e-4.
 constexpr double kTolerance = 1e-5;
 

@@ -149,4 +149,55 @@ class ServerObserver {
 // An observer that ignores everything; lives for the whole process.
 ServerObserver* NoOpObserver();
 
+// Passes every event on to `next`: the base of the observers in the chain (WatchHub, the
+// viewer's), which override only the events they also act on and call the base for them. A new
+// ServerObserver event is forwarded here once, for every link of the chain.
+class ForwardingObserver : public ServerObserver {
+ public:
+  // `next` is not owned and must outlive this observer.
+  explicit ForwardingObserver(ServerObserver* next) : next_(next) {}
+
+  void OnRejected(RejectReason reason) override { next_->OnRejected(reason); }
+  void OnQueueDepth(int queued_frames) override { next_->OnQueueDepth(queued_frames); }
+  void OnFramesInFlight(int frames) override { next_->OnFramesInFlight(frames); }
+  void OnPreprocessed(const absl::Status& status, int64_t preprocess_us) override {
+    next_->OnPreprocessed(status, preprocess_us);
+  }
+  void OnBatch(int batch_size, int64_t inference_us) override {
+    next_->OnBatch(batch_size, inference_us);
+  }
+  void OnFrameFinished(const absl::Status& status, const StageTimings& timings) override {
+    next_->OnFrameFinished(status, timings);
+  }
+  void OnFrameResult(const std::string& tenant, const FrameResult& result) override {
+    next_->OnFrameResult(tenant, result);
+  }
+  void OnModelFailure(const absl::Status& status, bool worker_broken) override {
+    next_->OnModelFailure(status, worker_broken);
+  }
+  void OnSessionStarted() override { next_->OnSessionStarted(); }
+  void OnSessionEnded(const std::string& tenant, const std::string& session_id,
+                      SessionEndReason reason) override {
+    next_->OnSessionEnded(tenant, session_id, reason);
+  }
+  void OnHistoryReset(HistoryResetReason reason) override { next_->OnHistoryReset(reason); }
+  void OnSessionCount(int sessions, int64_t state_bytes) override {
+    next_->OnSessionCount(sessions, state_bytes);
+  }
+  void OnSessionStateLoad(StateLoadOutcome outcome) override { next_->OnSessionStateLoad(outcome); }
+  void OnSessionStateSave(StateSaveOutcome outcome, int snapshots) override {
+    next_->OnSessionStateSave(outcome, snapshots);
+  }
+  void OnResultWritten(int64_t write_us) override { next_->OnResultWritten(write_us); }
+  void OnStreamCount(int streams) override { next_->OnStreamCount(streams); }
+  void OnUnauthenticated() override { next_->OnUnauthenticated(); }
+  void OnServing(bool serving) override { next_->OnServing(serving); }
+  void OnFrameBytesHeld(int64_t bytes) override { next_->OnFrameBytesHeld(bytes); }
+  void OnMemoryBound(const MemoryBound& bound) override { next_->OnMemoryBound(bound); }
+  void OnSessionCapacity(int sessions) override { next_->OnSessionCapacity(sessions); }
+
+ private:
+  ServerObserver* const next_;
+};
+
 }  // namespace mambabev::server

@@ -25,7 +25,7 @@ void WatchHub::Unregister(const SessionKey& key, WatchSessionReactor* reactor) {
 }
 
 void WatchHub::OnFrameResult(const std::string& tenant, const FrameResult& result) {
-  next_->OnFrameResult(tenant, result);
+  ForwardingObserver::OnFrameResult(tenant, result);
   auto latest = std::make_shared<const FrameResult>(result);
   const SessionKey key(tenant, result.session_id);
   std::vector<WatchSessionReactor*> pinned;
@@ -47,7 +47,7 @@ void WatchHub::OnFrameResult(const std::string& tenant, const FrameResult& resul
 
 void WatchHub::OnSessionEnded(const std::string& tenant, const std::string& session_id,
                               SessionEndReason reason) {
-  next_->OnSessionEnded(tenant, session_id, reason);
+  ForwardingObserver::OnSessionEnded(tenant, session_id, reason);
   if (reason != SessionEndReason::kSceneRestart) {
     EndSession(SessionKey(tenant, session_id), grpc::Status::OK);
   }

@@ -40,10 +40,10 @@ class WatchSessionReactor;
 // (tenant, session id).
 using SessionKey = std::pair<std::string, std::string>;
 
-class WatchHub final : public ServerObserver {
+class WatchHub final : public ForwardingObserver {
  public:
   // `next` receives every event too; it must outlive the hub.
-  explicit WatchHub(ServerObserver* next = NoOpObserver()) : next_(next) {}
+  explicit WatchHub(ServerObserver* next = NoOpObserver()) : ForwardingObserver(next) {}
 
   // Adds a subscriber and, in the same critical section, hands it the session's latest result
   // (WatchSessionReactor::SetLive; null: none yet). false once EndAll has run (the caller ends
@@ -63,49 +63,17 @@ class WatchHub final : public ServerObserver {
   // Forgets `key`'s latest result if it is still `result` (its session has been found ended).
   void ForgetLatest(const SessionKey& key, const std::shared_ptr<const FrameResult>& result);
 
-  // ServerObserver: forwarded to `next`; OnFrameResult also fans out.
-  void OnRejected(RejectReason reason) override { next_->OnRejected(reason); }
-  void OnQueueDepth(int queued_frames) override { next_->OnQueueDepth(queued_frames); }
-  void OnFramesInFlight(int frames) override { next_->OnFramesInFlight(frames); }
-  void OnPreprocessed(const absl::Status& status, int64_t preprocess_us) override {
-    next_->OnPreprocessed(status, preprocess_us);
-  }
-  void OnBatch(int batch_size, int64_t inference_us) override {
-    next_->OnBatch(batch_size, inference_us);
-  }
-  void OnFrameFinished(const absl::Status& status, const StageTimings& timings) override {
-    next_->OnFrameFinished(status, timings);
-  }
+  // ServerObserver: every event is forwarded to `next`; OnFrameResult also fans out.
   void OnFrameResult(const std::string& tenant, const FrameResult& result) override;
-  void OnModelFailure(const absl::Status& status, bool worker_broken) override {
-    next_->OnModelFailure(status, worker_broken);
-  }
-  void OnSessionStarted() override { next_->OnSessionStarted(); }
   // Also ends the session's watchers (OK, after their buffered results) and forgets its latest
   // result, except on kSceneRestart.
   void OnSessionEnded(const std::string& tenant, const std::string& session_id,
                       SessionEndReason reason) override;
-  void OnHistoryReset(HistoryResetReason reason) override { next_->OnHistoryReset(reason); }
-  void OnSessionCount(int sessions, int64_t state_bytes) override {
-    next_->OnSessionCount(sessions, state_bytes);
-  }
-  void OnSessionStateLoad(StateLoadOutcome outcome) override { next_->OnSessionStateLoad(outcome); }
-  void OnSessionStateSave(StateSaveOutcome outcome, int snapshots) override {
-    next_->OnSessionStateSave(outcome, snapshots);
-  }
-  void OnResultWritten(int64_t write_us) override { next_->OnResultWritten(write_us); }
-  void OnStreamCount(int streams) override { next_->OnStreamCount(streams); }
-  void OnUnauthenticated() override { next_->OnUnauthenticated(); }
-  void OnServing(bool serving) override { next_->OnServing(serving); }
-  void OnFrameBytesHeld(int64_t bytes) override { next_->OnFrameBytesHeld(bytes); }
-  void OnMemoryBound(const MemoryBound& bound) override { next_->OnMemoryBound(bound); }
-  void OnSessionCapacity(int sessions) override { next_->OnSessionCapacity(sessions); }
 
  private:
   // Pump() then Unpin() each reactor pinned by the caller; called without the hub's lock.
   static void PumpAndUnpin(const std::vector<WatchSessionReactor*>& reactors);
 
-  ServerObserver* const next_;
   mutable absl::Mutex mu_;
   std::map<SessionKey, std::set<WatchSessionReactor*>> subscribers_ ABSL_GUARDED_BY(mu_);
   // Each live session's latest successful result (a new subscriber's first event).

@@ -8,6 +8,7 @@ target_precompile_headers(mambabev-bench REUSE_FROM mambabev_model)
 if(NOT MAMBABEV_MODEL_ONLY)
   add_subdirectory(preprocess)
   add_subdirectory(serving)
+  add_subdirectory(state)
   # The device and dtype flags, as a CPU-only machine answers them (not on a GPU box).
   add_test(NAME mambabev_bench_cli
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_cli_test.sh $<TARGET_FILE:mambabev-bench>)

@@ -1,6 +1,7 @@
 // FoxgloveViewer against Boost.Beast WebSocket clients in the test: the protocol's messages and
 // their order, tenants and tokens, the viewer limit, read-only clients, and a viewer that stops
-// reading (skipped messages counted, the others served every one).
+// reading (skipped messages counted, the others served every one); ViewerObserver's place in the
+// observer chain.
 #include "server/viewer/foxglove_viewer.h"
 
 #include <gtest/gtest.h>
@@ -23,6 +24,7 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
+#include "server/viewer/viewer_observer.h"
 #include "server/viewer/viewer_page.h"
 
 namespace mambabev::server {
@@ -371,6 +373,68 @@ TEST_F(FoxgloveViewerTest, PublishKeepsNothingWithoutViewersAndAdvertisesLiveSes
   ASSERT_EQ(advertise["channels"].size(), 1u);
   EXPECT_EQ(advertise["channels"][0]["topic"], "/sessions/s1/scene");
   EXPECT_EQ(advertise["channels"][0]["id"], channel);
+}
+
+// Counts the events that reach it.
+class CountingObserver : public ServerObserver {
+ public:
+  void OnRejected(RejectReason) override { ++events; }
+  void OnQueueDepth(int) override { ++events; }
+  void OnFramesInFlight(int) override { ++events; }
+  void OnPreprocessed(const absl::Status&, int64_t) override { ++events; }
+  void OnBatch(int, int64_t) override { ++events; }
+  void OnFrameFinished(const absl::Status&, const StageTimings&) override { ++events; }
+  void OnFrameResult(const std::string&, const FrameResult&) override { ++events; }
+  void OnModelFailure(const absl::Status&, bool) override { ++events; }
+  void OnSessionStarted() override { ++events; }
+  void OnSessionEnded(const std::string&, const std::string&, SessionEndReason) override {
+    ++events;
+  }
+  void OnHistoryReset(HistoryResetReason) override { ++events; }
+  void OnSessionCount(int, int64_t) override { ++events; }
+  void OnResultWritten(int64_t) override { ++events; }
+  void OnStreamCount(int) override { ++events; }
+  void OnUnauthenticated() override { ++events; }
+  void OnServing(bool) override { ++events; }
+  void OnFrameBytesHeld(int64_t) override { ++events; }
+  void OnMemoryBound(const MemoryBound&) override { ++events; }
+  void OnSessionCapacity(int) override { ++events; }
+
+  int events = 0;
+};
+
+TEST_F(FoxgloveViewerTest, TheObserverPassesEveryEventOnAndKeepsARestartedScenesChannel) {
+  StartViewer();
+  CountingObserver next;
+  ViewerObserver observer(viewer_.get(), &next);
+  Client client;
+  Join(client);
+  observer.OnFrameResult("", MakeResult("s1", 0, 1));
+  const uint32_t channel = client.ReadText()["channels"][0]["id"];
+  observer.OnSessionEnded("", "s1", SessionEndReason::kSceneRestart);
+  client.Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 1}, {"channelId", channel}}}}});
+  EXPECT_EQ(client.ReadData().subscription, 1u);  // the channel outlived the restart
+  observer.OnSessionEnded("", "s1", SessionEndReason::kIdleTtl);
+  EXPECT_EQ(client.ReadText()["channelIds"], json::array({channel}));
+
+  observer.OnRejected(RejectReason::kQueueFull);
+  observer.OnQueueDepth(1);
+  observer.OnFramesInFlight(1);
+  observer.OnPreprocessed(absl::OkStatus(), 1);
+  observer.OnBatch(1, 1);
+  observer.OnFrameFinished(absl::OkStatus(), StageTimings{});
+  observer.OnModelFailure(absl::InternalError("x"), false);
+  observer.OnSessionStarted();
+  observer.OnHistoryReset(HistoryResetReason::kTimeGap);
+  observer.OnSessionCount(1, 1);
+  observer.OnResultWritten(1);
+  observer.OnStreamCount(1);
+  observer.OnUnauthenticated();
+  observer.OnServing(true);
+  observer.OnFrameBytesHeld(1);
+  observer.OnMemoryBound(MemoryBound{});
+  observer.OnSessionCapacity(1);
+  EXPECT_EQ(next.events, 3 + 17);  // a result, two session ends, then the rest
 }
 
 }  // namespace

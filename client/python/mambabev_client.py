@@ -21,6 +21,9 @@ Error policy of a scene stream (the C++ client's, client/mambabev_client.h):
   frames in flight finish, waits the server's `retry_delay_ms` (or its own backoff), then resends
   the refused frames, at most `max_attempts` sends per frame. A refused frame older than a frame the
   server has since admitted can no longer be sent in order; its refusal is then its final result.
+- A per-frame UNAVAILABLE (the replica is draining, or its worker failed): the frame never ran.
+  Nothing more is sent on that stream; once its frames in flight are answered it is treated as a
+  broken stream (below) and the frame is resent on a new one.
 - A broken stream (UNAVAILABLE; UNKNOWN / INTERNAL "Stream removed", "RST_STREAM", "No status
   received", which is how a proxy reports a dead replica): the frames without a result are
   resent on a new stream after a backoff, at most `max_stream_attempts` streams in a row without
@@ -443,11 +446,12 @@ class MambaBevClient:
             in_flight = deque()
             retry_delay_ms = None  # set while sending is paused after a RESOURCE_EXHAUSTED
             half_closed = False
+            draining = False  # a frame was answered UNAVAILABLE: send no more on this stream
 
             def send_more():
                 nonlocal restart, half_closed
                 while (len(in_flight) < (1 if probing else window) and todo
-                       and retry_delay_ms is None):
+                       and retry_delay_ms is None and not draining):
                     number, frame, sends = todo.popleft()
                     frame.session_id = session_id
                     if restart:
@@ -455,7 +459,7 @@ class MambaBevClient:
                         restart = False
                     requests.put(frame)
                     in_flight.append((number, frame, sends + 1))
-                if not in_flight and not todo and not half_closed:
+                if not in_flight and (not todo or draining) and not half_closed:
                     requests.put(None)
                     half_closed = True
 
@@ -471,6 +475,12 @@ class MambaBevClient:
                         probing = False
                         restart = True
                         todo.appendleft((number, frame, sends))
+                    elif (code == grpc.StatusCode.UNAVAILABLE.value[0]
+                          and breaks + 1 < max_stream_attempts):
+                        # The frame never ran (the replica drains): resend it on a new stream.
+                        draining = True
+                        todo = deque(sorted(list(todo) + [(number, frame, sends)],
+                                            key=lambda item: item[0]))
                     elif code == grpc.StatusCode.RESOURCE_EXHAUSTED.value[0] and sends < max_attempts:
                         hint = result.status.retry_delay_ms or min(
                             initial_backoff_ms * 2 ** (sends - 1), max_backoff_ms)
@@ -494,6 +504,11 @@ class MambaBevClient:
                         time.sleep(retry_delay_ms / 1000.0)
                         retry_delay_ms = None
                     send_more()
+                if draining:
+                    # The stream ended after its frames in flight: reopen as after a break.
+                    breaks = 0 if answered_ok else breaks + 1
+                    probing = True
+                    _sleep_backoff(stream_initial_backoff_ms, breaks, max_backoff_ms)
             except grpc.RpcError as e:
                 if _is_broken_stream(e):
                     breaks = 0 if answered_ok else breaks + 1
@@ -503,9 +518,7 @@ class MambaBevClient:
                     # first alone (probing) to learn whether the replica still knows the session.
                     todo = deque(sorted(list(todo) + list(in_flight), key=lambda item: item[0]))
                     probing = True
-                    backoff_ms = min(stream_initial_backoff_ms * 2 ** max(breaks - 1, 0),
-                                     max_backoff_ms)
-                    time.sleep(backoff_ms * random.uniform(0.8, 1.2) / 1000.0)
+                    _sleep_backoff(stream_initial_backoff_ms, breaks, max_backoff_ms)
                     continue
                 if e.code() != grpc.StatusCode.RESOURCE_EXHAUSTED:
                     raise
@@ -537,6 +550,13 @@ class MambaBevClient:
             status=self.pb2.Status(code=grpc.StatusCode.RESOURCE_EXHAUSTED.value[0],
                                    message="refused (server overloaded); a later frame was "
                                            "admitted before it could be resent"))
+
+
+def _sleep_backoff(initial_ms, breaks, max_ms):
+    """Waits before stream `breaks` in a row is reopened: initial_ms doubling, at most max_ms,
+    with 20% jitter so that the sessions of one dead replica do not all come back at once."""
+    backoff_ms = min(initial_ms * 2 ** max(breaks - 1, 0), max_ms)
+    time.sleep(backoff_ms * random.uniform(0.8, 1.2) / 1000.0)
 
 
 def _is_broken_stream(error):

@@ -54,6 +54,7 @@ INVALID_ARGUMENT = grpc.StatusCode.INVALID_ARGUMENT.value[0]
 FAILED_PRECONDITION = grpc.StatusCode.FAILED_PRECONDITION.value[0]
 OUT_OF_RANGE = grpc.StatusCode.OUT_OF_RANGE.value[0]
 RESOURCE_EXHAUSTED = grpc.StatusCode.RESOURCE_EXHAUSTED.value[0]
+UNAVAILABLE = grpc.StatusCode.UNAVAILABLE.value[0]
 
 
 def require_server_binary():
@@ -367,9 +368,13 @@ class FakeService(pb2_grpc.MambaBEVServicer):
     """StreamScene refusing the first `refuse_streams` streams (RESOURCE_EXHAUSTED with
     retry-delay-ms trailing metadata, or without it, as gRPC's own message size refusal, when
     not `stream_hint`) and the first `refuse_frames` frames it reads (per-frame
-    RESOURCE_EXHAUSTED with retry_delay_ms); other frames are admitted in timestamp order."""
+    RESOURCE_EXHAUSTED with retry_delay_ms); with `drain_after`, its first stream answers every
+    frame after that many per-frame UNAVAILABLE, as a draining replica does; other frames are
+    admitted in timestamp order, the session's state kept across streams (a restored session)."""
 
-    def __init__(self, refuse_streams=0, refuse_frames=0, retry_delay_ms=20, stream_hint=True):
+    def __init__(self, refuse_streams=0, refuse_frames=0, retry_delay_ms=20, stream_hint=True,
+                 drain_after=None):
+        self.drain_after = drain_after  # the first stream answers UNAVAILABLE after this many
         self.refuse_streams = refuse_streams
         self.stream_hint = stream_hint
         self.refuse_frames = refuse_frames
@@ -387,11 +392,17 @@ class FakeService(pb2_grpc.MambaBEVServicer):
                 context.set_trailing_metadata((("retry-delay-ms", str(self.retry_delay_ms)),))
                 context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "too many streams")
             context.abort(grpc.StatusCode.RESOURCE_EXHAUSTED, "Received message larger than max")
+        first_stream = len(self.session_ids) == 1
+        answered = 0
         for frame in request_iterator:
             self.received.append(frame.timestamp_us)
             result = pb2.FrameResult(session_id=frame.session_id,
                                      timestamp_us=frame.timestamp_us, batch_size=1)
-            if self.refuse_frames > 0:
+            answered += 1
+            if first_stream and self.drain_after is not None and answered > self.drain_after:
+                result.status.code = UNAVAILABLE
+                result.status.message = "the server is shutting down; retry on another replica"
+            elif self.refuse_frames > 0:
                 self.refuse_frames -= 1
                 result.status.code = RESOURCE_EXHAUSTED
                 result.status.message = "queue full"
@@ -550,6 +561,21 @@ class RetryPolicyTest(unittest.TestCase):
         self.assertIn("Received message larger than max", raised.exception.details())
         self.assertEqual(service.session_ids, ["py-fake"])  # one stream
         self.assertEqual(service.received, [])
+
+    def test_frames_answered_unavailable_are_resent_on_a_new_stream(self):
+        service = FakeService(drain_after=2)
+        client = self.start(service)
+        outcomes = list(client.stream_scene("py-fake", self.frames(5), window=2,
+                                            stream_initial_backoff_ms=1))
+
+        self.assertEqual([o.number for o in outcomes], [0, 1, 2, 3, 4])
+        self.assertEqual([o.code for o in outcomes], [OK] * 5)
+        self.assertEqual([o.result.frame_index for o in outcomes], [0, 1, 2, 3, 4])
+        # Frame 2 (and frame 3, sent before frame 2's answer came) were refused and resent.
+        self.assertEqual([o.sends for o in outcomes], [1, 1, 2, 2, 1])
+        self.assertEqual(service.session_ids, ["py-fake", "py-fake"])
+        self.assertEqual(service.received, [0, 500_000, 1_000_000, 1_500_000, 1_000_000,
+                                            1_500_000, 2_000_000])
 
     def test_health_response_parsing(self):
         self.assertEqual(mambabev_client._health_status(b""), 0)

@@ -85,10 +85,6 @@ torch::Tensor AlignPreviousBev(const torch::Tensor& prev_bev, const torch::Tenso
   return sampled.flatten(2).transpose(1, 2) * inside.unsqueeze(-1).to(prev_bev.scalar_type());
 }
 
-}  // namespace mambabev
-
-namespace mambabev {
-
 torch::Tensor YawChangeDegrees(const torch::Tensor& cur_to_prev) {
   const torch::Tensor m = cur_to_prev.to(torch::kFloat32);
   return torch::atan2(m.select(1, 1).select(1, 0), m.select(1, 0).select(1, 0)) * (180.0 / M_PI);

@@ -1,5 +1,6 @@
 // Geometry of the BEV grid: cell centres, pillar height anchors, projection of pillars into the
-// cameras, and the rigid alignment of the previous BEV map to the current ego pose.
+// cameras, and the alignment of the previous BEV map to the current ego pose (rigid, or
+// BEVFormer's rotation and reference-point shift).
 // Grid convention: see model/mambabev.h (query index iy * bev_w + ix; ix along ego x).
 // All functions are pure; tensors are float32 on the device of their inputs.
 #pragma once
@@ -33,10 +34,6 @@ PillarProjection ProjectPillars(const torch::Tensor& anchors, const torch::Tenso
 // (bilinear); cells whose source lies outside the previous grid get zeros.
 torch::Tensor AlignPreviousBev(const torch::Tensor& prev_bev, const torch::Tensor& cur_to_prev,
                                const ModelConfig& config);
-
-}  // namespace mambabev
-
-namespace mambabev {
 
 // ---- BEVFormer's alignment (PerceptionTransformer.get_bev_features in BEVFormer) ------------
 // The previous map is rotated by the yaw change about config.rotate_center, and the temporal

@@ -7,6 +7,7 @@
 //   - A kill -9 with --session_state_sync_every=2: the killed replica's sessions continue on the
 //     survivors with at most two frames of history lost.
 //   - Redis killed under a streaming session changes nothing but the counters.
+//   - Another model's or another tenant's state is never restored.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -281,6 +282,72 @@ TEST(StateTierTest, RedisKilledUnderAStreamChangesNothingButTheCounters) {
   ASSERT_EQ(saved.size(), 1u);
   EXPECT_EQ(testing::LogField(saved[0], "saved"), "0");
   EXPECT_EQ(testing::LogField(saved[0], "failed"), "1");
+}
+
+// A client of the server on `port` for `tenant` (no tokens: the tenant travels as metadata).
+std::unique_ptr<client::MambaBevClient> TenantClient(int port, const std::string& tenant) {
+  client::ClientOptions options;
+  options.target = absl::StrCat("127.0.0.1:", port);
+  options.tenant = tenant;
+  return client::MambaBevClient::Create(options).value();
+}
+
+// A replica on the shared Redis, serving the small preset with random weights of `seed`.
+struct TierReplica {
+  TierReplica(const RedisProcess& redis, int seed) {
+    port = process.Start({"--metrics_listen=127.0.0.1:0", "--preset=small", "--threads=1",
+                          "--max_session_fps=0", absl::StrCat("--seed=", seed),
+                          "--session_state_redis=" + redis.address()});
+    ok = port > 0 && process.AwaitLogLine("serving");
+    replica = Replica{"r", port, process.metrics_port()};
+  }
+  double Loads(const std::string& outcome) const {
+    return Sample(replica, "mambabev_session_state_loads_total{outcome=\"" + outcome + "\"}");
+  }
+  testing::ServerProcess process;
+  int port = 0;
+  bool ok = false;
+  Replica replica;
+};
+
+// What Redis holds of a session is restored only by the model that made it, for its own tenant.
+TEST(StateTierTest, AnotherModelsOrAnotherTenantsStateIsNeverRestored) {
+  RedisProcess redis;
+  ASSERT_TRUE(redis.Start());
+  v1::ModelInfo info;
+  {
+    TierReplica first(redis, /*seed=*/0);
+    ASSERT_TRUE(first.ok) << first.process.log();
+    std::unique_ptr<client::MambaBevClient> fleet = TenantClient(first.port, "fleet-a");
+    info = fleet->GetModelInfo().value();
+    for (int i = 0; i < 3; ++i) {
+      ASSERT_TRUE(fleet->Detect(testing::SceneFrame(info, "scene", i, i == 0)).ok());
+    }
+    ASSERT_EQ(first.process.Stop(SIGTERM, absl::Seconds(30)), 0);  // the drain writes "scene"
+  }
+  ASSERT_EQ(redis.Cli("EXISTS mambabev:session:7:fleet-a:scene"), "1");
+  {
+    TierReplica other_model(redis, /*seed=*/1);
+    ASSERT_TRUE(other_model.ok) << other_model.process.log();
+    const absl::StatusOr<v1::FrameResult> r =
+        TenantClient(other_model.port, "fleet-a")->Detect(testing::SceneFrame(info, "scene", 3, false));
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kFailedPrecondition) << r.status();
+    EXPECT_EQ(other_model.Loads("other_model"), 1);
+    EXPECT_EQ(other_model.Loads("restored"), 0);
+  }
+  TierReplica same_model(redis, /*seed=*/0);
+  ASSERT_TRUE(same_model.ok) << same_model.process.log();
+  const absl::StatusOr<v1::FrameResult> stranger =
+      TenantClient(same_model.port, "fleet-b")->Detect(testing::SceneFrame(info, "scene", 3, false));
+  EXPECT_EQ(stranger.status().code(), absl::StatusCode::kFailedPrecondition) << stranger.status();
+  EXPECT_EQ(same_model.Loads("missing"), 1);
+  // The owner continues its scene where the first replica left it.
+  const absl::StatusOr<v1::FrameResult> owner =
+      TenantClient(same_model.port, "fleet-a")->Detect(testing::SceneFrame(info, "scene", 3, false));
+  ASSERT_TRUE(owner.ok()) << owner.status();
+  EXPECT_TRUE(owner->restored_history());
+  EXPECT_EQ(owner->frame_index(), 3);
+  EXPECT_EQ(same_model.Loads("restored"), 1);
 }
 
 }  // namespace

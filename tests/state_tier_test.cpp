@@ -276,6 +276,11 @@ TEST(StateTierTest, RedisKilledUnderAStreamChangesNothingButTheCounters) {
   EXPECT_GE(Sample(replica, "mambabev_session_state_saves_total{outcome=\"failed\"}"), 1);
   EXPECT_EQ(Sample(replica, "mambabev_session_state_loads_total{outcome=\"failed\"}"), 1);
   EXPECT_EQ(Sample(replica, "mambabev_frames_total{code=\"OK\"}"), kFrames);
+  // The tier's queued and in-flight maps (8 queued + 2 being encoded) count in the memory bound.
+  const double fp32_map = 4.0 * info->bev_w() * info->bev_h() * info->embed_dims();
+  EXPECT_EQ(Sample(replica, "mambabev_memory_bound_bytes{part=\"session_state\"}"),
+            static_cast<double>(info->state_bytes_per_session()) * info->session_capacity() +
+                10 * fp32_map);
   // The drain's snapshot fails too, counted, and the process exits cleanly.
   EXPECT_EQ(server.Stop(SIGTERM, absl::Seconds(30)), 0);
   const std::vector<std::string> saved = testing::LogLinesOf(server.RestOfLog(), "state_saved");

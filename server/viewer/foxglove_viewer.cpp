@@ -2,7 +2,6 @@
 
 #include <array>
 #include <chrono>
-#include <cstring>
 #include <deque>
 #include <map>
 #include <optional>
@@ -44,6 +43,8 @@ constexpr size_t kMessageDataHeaderBytes = 1 + 4 + 8;
 constexpr size_t kMaxClientMessageBytes = 64 * 1024;
 constexpr size_t kMaxRequestHeaderBytes = 8 * 1024;
 constexpr auto kRequestTimeout = std::chrono::seconds(10);
+// Connections not yet answered or upgraded; more are closed at once.
+constexpr int kMaxOpenRequests = 64;
 // Past max_queued_messages * this (+ kControlSlack), a viewer's queue of advertisements and
 // statuses overflows and the viewer is disconnected.
 constexpr size_t kControlFactor = 4;
@@ -201,6 +202,8 @@ class FoxgloveViewer::Impl {
   // Viewers connected or in their handshake (Publish reads it without the io thread).
   std::atomic<int> viewer_count_{0};
   std::atomic<int> pending_results_{0};
+  // HttpSessions alive (kMaxOpenRequests).
+  const std::shared_ptr<std::atomic<int>> open_requests_ = std::make_shared<std::atomic<int>>(0);
 
   // Io thread only.
   std::map<ViewerSession*, std::shared_ptr<ViewerSession>> viewers_;
@@ -228,7 +231,7 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
     }));
     ws_.read_message_max(kMaxClientMessageBytes);
     ws_.async_accept(upgrade_, [self = shared_from_this()](beast::error_code ec) {
-      if (ec) return self->Fail();
+      if (ec) return self->Close();
       self->joined_ = true;
       self->viewer_->OnJoined(self);
       self->Read();
@@ -282,11 +285,9 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
     std::shared_ptr<const std::string> payload;
   };
 
-  void Fail() { Close(); }
-
   void Read() {
     ws_.async_read(read_buffer_, [self = shared_from_this()](beast::error_code ec, size_t) {
-      if (ec) return self->Fail();
+      if (ec) return self->Close();
       if (self->ws_.got_text()) {
         self->viewer_->OnClientText(*self, beast::buffers_to_string(self->read_buffer_.data()));
       } else {
@@ -304,7 +305,7 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
     const Outgoing& out = queue_.front();
     auto done = [self = shared_from_this()](beast::error_code ec, size_t) {
       self->writing_ = false;
-      if (ec) return self->Fail();
+      if (ec) return self->Close();
       self->queue_.pop_front();
       self->Write();
     };
@@ -332,10 +333,16 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
 };
 
 // One HTTP request: the page, or a WebSocket upgrade handed to a ViewerSession. Io thread only.
+// Counted in `open_requests` while it lives (it may outlive the viewer's state, inside the
+// io_context's destruction: the count is shared).
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(tcp::socket socket, FoxgloveViewer::Impl* viewer)
-      : stream_(std::move(socket)), viewer_(viewer) {}
+  HttpSession(tcp::socket socket, FoxgloveViewer::Impl* viewer,
+              std::shared_ptr<std::atomic<int>> open_requests)
+      : stream_(std::move(socket)), viewer_(viewer), open_requests_(std::move(open_requests)) {
+    open_requests_->fetch_add(1);
+  }
+  ~HttpSession() { open_requests_->fetch_sub(1); }
 
   void Start() {
     parser_.emplace();
@@ -375,6 +382,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
  private:
   beast::tcp_stream stream_;
   FoxgloveViewer::Impl* const viewer_;
+  const std::shared_ptr<std::atomic<int>> open_requests_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::string_body>> parser_;
 };
@@ -442,7 +450,9 @@ void FoxgloveViewer::Impl::StartThread() {
 void FoxgloveViewer::Impl::Accept() {
   acceptor_.async_accept([this](beast::error_code ec, tcp::socket socket) {
     if (ec == asio::error::operation_aborted || !acceptor_.is_open()) return;
-    if (!ec) std::make_shared<HttpSession>(std::move(socket), this)->Start();
+    if (!ec && open_requests_->load() < kMaxOpenRequests) {
+      std::make_shared<HttpSession>(std::move(socket), this, open_requests_)->Start();
+    }  // else the socket closes here
     Accept();
   });
 }

@@ -14,9 +14,10 @@
 // Security: with tokens (the gRPC server's --auth_tokens_file, tenant_auth.h) the upgrade request
 // must carry a known token, as "?token=<token>" or "Authorization: Bearer <token>" (else HTTP
 // 401), and the viewer sees its tenant's sessions only; open, it sees every session. Past
-// max_viewers connected viewers an upgrade is answered 503. Each viewer has a bounded queue:
-// a result that finds it full is skipped for that viewer (counted); a viewer whose queue of
-// advertisements also overflows is disconnected.
+// max_viewers connected viewers an upgrade is answered 503; past 64 connections not yet answered
+// or upgraded (each has 10 s to send its request), a new one is closed at once. Each viewer has a
+// bounded queue: a result that finds it full is skipped for that viewer (counted); a viewer whose
+// queue of advertisements also overflows is disconnected.
 //
 // Threading: one io thread of the viewer's own runs every connection. Publish and EndSession
 // are called by the server core (the inference worker, possibly under the batcher's lock; the

@@ -351,6 +351,39 @@ TEST_F(FoxgloveViewerTest, AViewerThatStopsReadingSkipsMessagesAndTheOthersGetEv
   EXPECT_EQ(received + skipped, kFrames);
 }
 
+// Whether a GET on a fresh connection is answered at all (false: closed without a response).
+bool Answered(int port) {
+  asio::io_context io;
+  tcp::socket socket(io);
+  socket.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
+  http::request<http::empty_body> request(http::verb::get, "/", 11);
+  beast::error_code ec;
+  http::write(socket, request, ec);
+  beast::flat_buffer buffer;
+  http::response<http::string_body> response;
+  http::read(socket, buffer, response, ec);
+  return !ec;
+}
+
+TEST_F(FoxgloveViewerTest, ConnectionsPastTheOpenRequestLimitAreClosedAtOnce) {
+  StartViewer();
+  asio::io_context io;
+  std::vector<std::unique_ptr<tcp::socket>> idle;  // connected, never sending
+  for (int i = 0; i < 64; ++i) {
+    idle.push_back(std::make_unique<tcp::socket>(io));
+    idle.back()->connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), viewer_->port()));
+  }
+  // Accepted after the 64 (in connection order), while they hold every slot.
+  EXPECT_FALSE(Answered(viewer_->port()));
+  idle.clear();
+  bool answered = false;
+  for (int attempt = 0; attempt < 100 && !answered; ++attempt) {
+    answered = Answered(viewer_->port());
+    if (!answered) usleep(20'000);  // the viewer is still closing the idle ones
+  }
+  EXPECT_TRUE(answered);
+}
+
 TEST_F(FoxgloveViewerTest, ServesThePageAtTheRoot) {
   StartViewer();
   const auto [status, body] = HttpGet(viewer_->port(), "/");

@@ -4,7 +4,7 @@
 // Prints one JSON line per preset with the median wall time in milliseconds of each step:
 //   encode_ms   EncodeSnapshot (float32 map -> float16 + header + CRC)
 //   set_ms      RedisStateBackend::Set of the encoded value (SET ... PX)
-//   get_ms      RedisStateBackend::Get of it
+//   get_ms      RedisStateBackend::Get of it (GETRANGE up to its size)
 //   decode_ms   DecodeSnapshot (checks, CRC, float16 -> float32)
 //   save_ms     encode + set: what the tier's writer spends per snapshot
 //   restore_ms  get + decode: what a replica taking a session over waits before its frame runs
@@ -52,7 +52,7 @@ int BenchPreset(const std::string& preset, RedisStateBackend& redis, int repeats
     return 1;
   }
   absl::StatusOr<std::optional<std::string>> got = std::optional<std::string>();
-  const double get_ms = bench::MedianMs([&] { got = redis.Get(key); }, repeats);
+  const double get_ms = bench::MedianMs([&] { got = redis.Get(key, encoded.size()); }, repeats);
   if (!got.ok() || !got->has_value() || **got != encoded) {
     std::cerr << "redis GET did not return the value: " << got.status() << "\n";
     return 1;

@@ -183,6 +183,7 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
 
 void Batcher::TakeForRestoreLocked(FrameRequest frame, Callback done, DecodedCallback decoded) {
   ++queued_;
+  ++queued_by_tenant_[frame.tenant];
   ++unfinished_;
   observer_->OnQueueDepth(queued_);
   observer_->OnFramesInFlight(unfinished_);
@@ -213,6 +214,8 @@ void Batcher::RestoreAndAdmit(FrameRequest frame, Callback done, DecodedCallback
   {
     absl::MutexLock lock(&mu_);
     --queued_;  // admission counts the frame again
+    auto tenant = queued_by_tenant_.find(frame.tenant);
+    if (--tenant->second == 0) queued_by_tenant_.erase(tenant);
     observer_->OnQueueDepth(queued_);
   }
   // Admit keeps the callbacks only when it takes the frame; on a refusal these copies answer it.

@@ -44,8 +44,8 @@
 // a snapshot found is restored into the session store (SessionStore::Restore) and the frame is
 // admitted as usual. Not found, or admission refuses it then: `decoded` and then `done` are called
 // on the restore thread with the refusal (FAILED_PRECONDITION "restart the scene", OUT_OF_RANGE,
-// RESOURCE_EXHAUSTED or UNAVAILABLE as for Submit). Frames being looked up count in
-// max_queued_frames. After each committed frame the worker hands the session's snapshot to the
+// RESOURCE_EXHAUSTED or UNAVAILABLE as for Submit). Frames being looked up count as queued (in
+// max_queued_frames and their tenant's quota). After each committed frame the worker hands the session's snapshot to the
 // tier when it is due (SessionPersistence::SyncDue).
 //
 // Cancellation: a frame whose FrameRequest::cancelled flag is set before it runs is answered

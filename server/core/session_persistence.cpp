@@ -152,7 +152,11 @@ StateSaveReport SessionPersistence::SaveAll(std::vector<SessionSnapshot> snapsho
 
 std::optional<SessionSnapshot> SessionPersistence::Load(const std::string& tenant,
                                                         const std::string& session_id) {
-  absl::StatusOr<std::optional<std::string>> stored = reader_->Get(KeyOf(tenant, session_id));
+  const SnapshotExpectation expect{tenant, session_id, options_.model_fingerprint, options_.cells,
+                                   options_.embed_dims};
+  // Every valid snapshot has exactly this size: a longer value is refused unread.
+  const size_t size = EncodedSnapshotBytes(expect);
+  absl::StatusOr<std::optional<std::string>> stored = reader_->Get(KeyOf(tenant, session_id), size);
   if (!stored.ok()) {
     observer_->OnSessionStateLoad(StateLoadOutcome::kFailed);
     return std::nullopt;
@@ -161,8 +165,10 @@ std::optional<SessionSnapshot> SessionPersistence::Load(const std::string& tenan
     observer_->OnSessionStateLoad(StateLoadOutcome::kMissing);
     return std::nullopt;
   }
-  const SnapshotExpectation expect{tenant, session_id, options_.model_fingerprint, options_.cells,
-                                   options_.embed_dims};
+  if ((*stored)->size() > size) {
+    observer_->OnSessionStateLoad(StateLoadOutcome::kWrongSize);
+    return std::nullopt;
+  }
   DecodedSnapshot decoded;
   try {
     decoded = DecodeSnapshot(**stored, expect);

@@ -14,8 +14,9 @@
 //   - SaveAll() (the draining thread, after the batcher drained) first lets the writer finish
 //     what is queued, then writes every session's final snapshot itself, until the deadline; what
 //     did not fit is counted kUnsaved.
-// Reads: Load() (the batcher's restore thread) asks the store for an unknown session's snapshot
-// and checks it strictly: another model's, another size's, another session's or a corrupt value
+// Reads: Load() (the batcher's restore thread) asks the store for an unknown session's snapshot,
+// reading no more than a valid snapshot's size plus one byte (a larger value cannot make the
+// server hold it), and checks it strictly: another model's, another size's, another session's or a corrupt value
 // is refused and counted, never used. Every failure of the store (down, slow: the backend's own
 // deadline) is counted kFailed and answered as "no snapshot": serving goes on as without the tier.
 //

@@ -251,6 +251,11 @@ TEST(SessionPersistenceTest, AnotherModelsWrongSizedOrCorruptSnapshotIsRefusedAn
   EXPECT_EQ(b.Run(Continuing("w", 1)).status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(seen.loads(StateLoadOutcome::kWrongSize), 1);
 
+  // A value far larger than any snapshot of this model is refused without being read whole.
+  redis.Put(SessionPersistence::KeyOf("", "huge"), std::string(8 << 20, 'x'));
+  EXPECT_EQ(b.Run(Continuing("huge", 1)).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(seen.loads(StateLoadOutcome::kWrongSize), 2);
+
   redis.Put(SessionPersistence::KeyOf("", "c"), "garbage");
   EXPECT_EQ(b.Run(Continuing("c", 1)).status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(seen.loads(StateLoadOutcome::kCorrupt), 1);

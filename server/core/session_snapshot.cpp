@@ -123,6 +123,15 @@ std::string EncodeSnapshot(const SessionSnapshot& s) {
   return out;
 }
 
+size_t EncodedSnapshotBytes(const SnapshotExpectation& e) {
+  return kMagic.size() + sizeof(uint16_t) +                                   // magic, version
+         3 * sizeof(uint32_t) + e.model_fingerprint.size() + e.tenant.size() +
+         e.session_id.size() +                                                // three strings
+         4 * sizeof(int64_t) + 7 * sizeof(double) + 2 * sizeof(int64_t) +     // fields, shape
+         static_cast<size_t>(e.cells * e.embed_dims) * sizeof(uint16_t) +    // the map
+         sizeof(uint32_t);                                                    // CRC
+}
+
 DecodedSnapshot DecodeSnapshot(std::string_view bytes, const SnapshotExpectation& expect) {
   if (bytes.size() < kMagic.size() + sizeof(uint32_t) || bytes.substr(0, kMagic.size()) != kMagic) {
     return Refuse(SnapshotRefusal::kCorrupt, "not a session snapshot (magic)");

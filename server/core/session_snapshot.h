@@ -57,6 +57,9 @@ struct SnapshotExpectation {
   int64_t embed_dims = 0;
 };
 
+// The size of every snapshot that meets `expect` (its encoding has no variable part left).
+size_t EncodedSnapshotBytes(const SnapshotExpectation& expect);
+
 // The encoded bytes. Copies the map to the CPU as float16. Throws c10::Error only if LibTorch
 // fails (out of memory).
 std::string EncodeSnapshot(const SessionSnapshot& snapshot);

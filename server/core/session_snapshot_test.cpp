@@ -42,6 +42,15 @@ TEST(SessionSnapshotTest, RoundTripsEveryField) {
   EXPECT_TRUE(torch::equal(s.bev, in.bev));
 }
 
+TEST(SessionSnapshotTest, EveryMatchingSnapshotHasTheExpectedSize) {
+  EXPECT_EQ(EncodeSnapshot(Example()).size(), EncodedSnapshotBytes(Expect()));
+  SessionSnapshot longer = Example();
+  longer.tenant = "a-much-longer-tenant-name";
+  longer.bev = torch::zeros({50, 3});
+  EXPECT_EQ(EncodeSnapshot(longer).size(),
+            EncodedSnapshotBytes({longer.tenant, "scene-7", "f00d", 50, 3}));
+}
+
 TEST(SessionSnapshotTest, MapIsFloat16OnTheWire) {
   SessionSnapshot in = Example();
   const size_t small = EncodeSnapshot(in).size();

@@ -21,8 +21,11 @@ namespace mambabev::server {
 class SessionStateBackend {
  public:
   virtual ~SessionStateBackend() = default;
-  // The value stored under `key`; std::nullopt when there is none (or it expired).
-  virtual absl::StatusOr<std::optional<std::string>> Get(const std::string& key) = 0;
+  // The value stored under `key`, cut after max_bytes + 1 bytes (so a caller can tell a value
+  // longer than max_bytes without holding it); std::nullopt when there is none, it expired, or it
+  // is empty.
+  virtual absl::StatusOr<std::optional<std::string>> Get(const std::string& key,
+                                                         size_t max_bytes) = 0;
   // Stores `value` under `key`, replacing any, expiring `ttl_ms` milliseconds from now (> 0).
   virtual absl::Status Set(const std::string& key, std::string_view value, int64_t ttl_ms) = 0;
 };

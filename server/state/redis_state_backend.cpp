@@ -64,15 +64,20 @@ absl::StatusOr<redisContext*> RedisStateBackend::Connection() {
   return context_;
 }
 
-absl::StatusOr<std::optional<std::string>> RedisStateBackend::Get(const std::string& key) {
+absl::StatusOr<std::optional<std::string>> RedisStateBackend::Get(const std::string& key,
+                                                                  size_t max_bytes) {
   absl::StatusOr<redisContext*> c = Connection();
   if (!c.ok()) return c.status();
-  Reply reply(static_cast<redisReply*>(redisCommand(*c, "GET %b", key.data(), key.size())));
+  // GETRANGE's end is inclusive: bytes 0 .. max_bytes, i.e. at most max_bytes + 1. A missing key
+  // reads as "".
+  const std::string end = absl::StrCat(max_bytes);
+  Reply reply(static_cast<redisReply*>(
+      redisCommand(*c, "GETRANGE %b 0 %s", key.data(), key.size(), end.c_str())));
   if (reply == nullptr) return Fail((*c)->errstr);
-  if (reply->type == REDIS_REPLY_NIL) return std::optional<std::string>();
   if (reply->type != REDIS_REPLY_STRING) {
-    return absl::InternalError(absl::StrCat("redis GET: unexpected reply type ", reply->type));
+    return absl::InternalError(absl::StrCat("redis GETRANGE: unexpected reply type ", reply->type));
   }
+  if (reply->len == 0) return std::optional<std::string>();
   return std::optional<std::string>(std::string(reply->str, reply->len));
 }
 

@@ -1,5 +1,5 @@
-// The session state tier's store on Redis (one connection, hiredis's blocking API): GET, and SET
-// with PX for the expiry.
+// The session state tier's store on Redis (one connection, hiredis's blocking API): GETRANGE (so
+// no value larger than asked for is ever read into memory), and SET with PX for the expiry.
 //
 // Deadlines: connecting, and every command, time out after `timeout_ms` (hiredis's socket
 // timeouts), and a failed connection is not retried for `retry_after_ms`: while Redis is down or
@@ -41,7 +41,7 @@ class RedisStateBackend final : public SessionStateBackend {
   RedisStateBackend(const RedisStateBackend&) = delete;
   RedisStateBackend& operator=(const RedisStateBackend&) = delete;
 
-  absl::StatusOr<std::optional<std::string>> Get(const std::string& key) override;
+  absl::StatusOr<std::optional<std::string>> Get(const std::string& key, size_t max_bytes) override;
   absl::Status Set(const std::string& key, std::string_view value, int64_t ttl_ms) override;
 
  private:

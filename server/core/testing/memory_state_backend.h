@@ -65,12 +65,13 @@ class MemoryStateStore {
   class Backend final : public SessionStateBackend {
    public:
     explicit Backend(MemoryStateStore* store) : store_(store) {}
-    absl::StatusOr<std::optional<std::string>> Get(const std::string& key) override {
+    absl::StatusOr<std::optional<std::string>> Get(const std::string& key,
+                                                   size_t max_bytes) override {
       absl::MutexLock lock(&store_->mu_);
       if (store_->down_) return absl::UnavailableError("memory store down");
       auto it = store_->values_.find(key);
-      if (it == store_->values_.end()) return std::optional<std::string>();
-      return std::optional<std::string>(it->second);
+      if (it == store_->values_.end() || it->second.empty()) return std::optional<std::string>();
+      return std::optional<std::string>(it->second.substr(0, max_bytes + 1));
     }
     absl::Status Set(const std::string& key, std::string_view value, int64_t ttl_ms) override {
       absl::MutexLock lock(&store_->mu_);

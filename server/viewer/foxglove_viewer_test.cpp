@@ -408,37 +408,20 @@ TEST_F(FoxgloveViewerTest, PublishKeepsNothingWithoutViewersAndAdvertisesLiveSes
   EXPECT_EQ(advertise["channels"][0]["id"], channel);
 }
 
-// Counts the events that reach it.
-class CountingObserver : public ServerObserver {
+// Counts the two events the viewer's link acts on (ForwardingObserver's test covers the rest).
+class ResultAndEndCounter final : public ServerObserver {
  public:
-  void OnRejected(RejectReason) override { ++events; }
-  void OnQueueDepth(int) override { ++events; }
-  void OnFramesInFlight(int) override { ++events; }
-  void OnPreprocessed(const absl::Status&, int64_t) override { ++events; }
-  void OnBatch(int, int64_t) override { ++events; }
-  void OnFrameFinished(const absl::Status&, const StageTimings&) override { ++events; }
-  void OnFrameResult(const std::string&, const FrameResult&) override { ++events; }
-  void OnModelFailure(const absl::Status&, bool) override { ++events; }
-  void OnSessionStarted() override { ++events; }
+  void OnFrameResult(const std::string&, const FrameResult&) override { ++results; }
   void OnSessionEnded(const std::string&, const std::string&, SessionEndReason) override {
-    ++events;
+    ++ends;
   }
-  void OnHistoryReset(HistoryResetReason) override { ++events; }
-  void OnSessionCount(int, int64_t) override { ++events; }
-  void OnResultWritten(int64_t) override { ++events; }
-  void OnStreamCount(int) override { ++events; }
-  void OnUnauthenticated() override { ++events; }
-  void OnServing(bool) override { ++events; }
-  void OnFrameBytesHeld(int64_t) override { ++events; }
-  void OnMemoryBound(const MemoryBound&) override { ++events; }
-  void OnSessionCapacity(int) override { ++events; }
-
-  int events = 0;
+  int results = 0;
+  int ends = 0;
 };
 
-TEST_F(FoxgloveViewerTest, TheObserverPassesEveryEventOnAndKeepsARestartedScenesChannel) {
+TEST_F(FoxgloveViewerTest, TheObserverPassesEventsOnAndKeepsARestartedScenesChannel) {
   StartViewer();
-  CountingObserver next;
+  ResultAndEndCounter next;
   ViewerObserver observer(viewer_.get(), &next);
   Client client;
   Join(client);
@@ -449,25 +432,8 @@ TEST_F(FoxgloveViewerTest, TheObserverPassesEveryEventOnAndKeepsARestartedScenes
   EXPECT_EQ(client.ReadData().subscription, 1u);  // the channel outlived the restart
   observer.OnSessionEnded("", "s1", SessionEndReason::kIdleTtl);
   EXPECT_EQ(client.ReadText()["channelIds"], json::array({channel}));
-
-  observer.OnRejected(RejectReason::kQueueFull);
-  observer.OnQueueDepth(1);
-  observer.OnFramesInFlight(1);
-  observer.OnPreprocessed(absl::OkStatus(), 1);
-  observer.OnBatch(1, 1);
-  observer.OnFrameFinished(absl::OkStatus(), StageTimings{});
-  observer.OnModelFailure(absl::InternalError("x"), false);
-  observer.OnSessionStarted();
-  observer.OnHistoryReset(HistoryResetReason::kTimeGap);
-  observer.OnSessionCount(1, 1);
-  observer.OnResultWritten(1);
-  observer.OnStreamCount(1);
-  observer.OnUnauthenticated();
-  observer.OnServing(true);
-  observer.OnFrameBytesHeld(1);
-  observer.OnMemoryBound(MemoryBound{});
-  observer.OnSessionCapacity(1);
-  EXPECT_EQ(next.events, 3 + 17);  // a result, two session ends, then the rest
+  EXPECT_EQ(next.results, 1);
+  EXPECT_EQ(next.ends, 2);
 }
 
 }  // namespace

@@ -192,7 +192,8 @@ class FoxgloveViewer::Impl {
   prometheus::Counter& skipped_pending_;
   prometheus::Counter& slow_disconnects_;
 
-  // Declared first: destroyed last, after everything that holds its sockets.
+  // Destroyed after the members below (the acceptor, the viewer table); the handlers it still
+  // holds then (connections, posted results) touch none of this class's members.
   asio::io_context io_{1};
   asio::executor_work_guard<asio::io_context::executor_type> work_ = asio::make_work_guard(io_);
   tcp::acceptor acceptor_{io_};

@@ -11,6 +11,7 @@
 #include <map>
 #include <thread>
 
+#include "absl/synchronization/notification.h"
 #include "server/core/batcher.h"
 #include "server/core/testing/fake_model.h"
 #include "server/core/testing/memory_state_backend.h"
@@ -65,11 +66,13 @@ class CountingObserver : public ServerObserver {
 // One replica: its store, tier and batcher over the shared MemoryStateStore.
 struct Replica {
   Replica(MemoryStateStore& shared, CountingObserver* observer, int sync_every,
-          const std::string& fingerprint = "model-1", int max_sessions = 2) {
+          const std::string& fingerprint = "model-1", int max_sessions = 2,
+          const TenantQuotas& quotas = {}) {
     SessionStoreOptions so;
     so.bev_elements = kCells * kDims;
     so.reap_interval_us = 0;
     so.max_sessions = max_sessions;
+    so.quotas = quotas;
     so.when_full = SessionsFullPolicy::kRefuseNew;
     store = SessionStore::Create(so, RealClock(), observer).value();
     SessionPersistenceOptions po;
@@ -400,6 +403,31 @@ TEST(SessionPersistenceTest, ConcurrentLookupsAndADrainAnswerEveryAcceptedFrameO
   EXPECT_EQ(answers.load(), accepted.load());
   EXPECT_EQ(decoded_before.load(), accepted.load());
   EXPECT_EQ(b.batcher->queued_frames(), 0);
+}
+
+TEST(SessionPersistenceTest, AFrameBeingLookedUpCountsInItsTenantsQueue) {
+  MemoryStateStore redis;
+  CountingObserver seen;
+  TenantQuotas quotas;
+  quotas.defaults.max_queued_frames = 1;
+  Replica b(redis, &seen, 0, "model-1", 4, quotas);
+  redis.BlockGets();
+  absl::Notification answered;
+  ASSERT_TRUE(b.batcher->Submit(Continuing("moved", 3, "fleet"),
+                                [&](absl::StatusOr<FrameResult>) { answered.Notify(); })
+                  .ok());
+  redis.WaitForBlockedGet();
+  EXPECT_EQ(b.batcher->queued_frames(), 1);
+  FrameRequest other = TestFrame("other", 1'000'000, true);
+  other.tenant = "fleet";
+  EXPECT_EQ(b.batcher->Submit(other, [](absl::StatusOr<FrameResult>) {}).code(),
+            absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(seen.rejected(RejectReason::kTenantQueueFull), 1);
+  redis.UnblockGets();
+  answered.WaitForNotification();
+  EXPECT_EQ(b.batcher->queued_frames(), 0);
+  // Its place is free again.
+  EXPECT_TRUE(b.Run(std::move(other)).ok());
 }
 
 TEST(SessionPersistenceTest, CreateValidatesOptions) {

@@ -36,6 +36,19 @@ class MemoryStateStore {
     absl::MutexLock lock(&mu_);
     blocked_ = false;
   }
+  // The same for Get (a slow lookup).
+  void BlockGets() {
+    absl::MutexLock lock(&mu_);
+    gets_blocked_ = true;
+  }
+  void UnblockGets() {
+    absl::MutexLock lock(&mu_);
+    gets_blocked_ = false;
+  }
+  void WaitForBlockedGet() {
+    absl::MutexLock lock(&mu_);
+    mu_.Await(absl::Condition(&get_waiting_));
+  }
   // Waits until a Set is waiting on the block.
   void WaitForBlockedSet() {
     absl::MutexLock lock(&mu_);
@@ -68,6 +81,11 @@ class MemoryStateStore {
     absl::StatusOr<std::optional<std::string>> Get(const std::string& key,
                                                    size_t max_bytes) override {
       absl::MutexLock lock(&store_->mu_);
+      store_->get_waiting_ = store_->gets_blocked_;
+      store_->mu_.Await(absl::Condition(
+          +[](MemoryStateStore* s) ABSL_EXCLUSIVE_LOCKS_REQUIRED(s->mu_) { return !s->gets_blocked_; },
+          store_));
+      store_->get_waiting_ = false;
       if (store_->down_) return absl::UnavailableError("memory store down");
       auto it = store_->values_.find(key);
       if (it == store_->values_.end() || it->second.empty()) return std::optional<std::string>();
@@ -98,6 +116,8 @@ class MemoryStateStore {
   bool down_ ABSL_GUARDED_BY(mu_) = false;
   bool blocked_ ABSL_GUARDED_BY(mu_) = false;
   bool set_waiting_ ABSL_GUARDED_BY(mu_) = false;
+  bool gets_blocked_ ABSL_GUARDED_BY(mu_) = false;
+  bool get_waiting_ ABSL_GUARDED_BY(mu_) = false;
 };
 
 }  // namespace mambabev::server::testing

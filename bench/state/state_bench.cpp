@@ -19,6 +19,7 @@
 #include "absl/strings/str_split.h"
 #include "base/command_line.h"
 #include "bench/bench_util.h"
+#include "model/core/allocator.h"
 #include "model/core/config.h"
 #include "server/core/session_snapshot.h"
 #include "server/state/redis_state_backend.h"
@@ -91,6 +92,7 @@ int Main(int argc, char** argv) {
           HandleCommandLine(spec, Arguments(argc, argv), std::cout, std::cerr, &parsed)) {
     return *exit_code;
   }
+  KeepLargeAllocationsInHeap();  // as the server does: maps are reused, not faulted in afresh
   RedisStateOptions options;
   if (!ParseRedisAddress(absl::GetFlag(FLAGS_redis), &options).ok()) {
     std::cerr << "--redis: expected HOST:PORT\n";

@@ -177,6 +177,7 @@ absl::Status Batcher::Admit(FrameRequest frame, Callback done, DecodedCallback d
   ++unfinished_;
   observer_->OnQueueDepth(queued_);
   observer_->OnFramesInFlight(unfinished_);
+  observer_->OnFrameAdmitted(raw->request);
   pool_->Schedule([this, raw] { Preprocess(raw); });
   return absl::OkStatus();
 }

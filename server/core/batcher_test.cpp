@@ -7,6 +7,7 @@
 #include <set>
 #include <thread>
 
+#include "absl/strings/str_cat.h"
 #include "absl/synchronization/notification.h"
 #include "server/core/testing/fake_model.h"
 #include "server/core/testing/test_frames.h"
@@ -74,6 +75,16 @@ class RecordingObserver : public ServerObserver {
     absl::MutexLock lock(&mu_);
     model_failures_.push_back(worker_broken);
   }
+  void OnFrameAdmitted(const FrameRequest& frame) override {
+    absl::MutexLock lock(&mu_);
+    admitted_.push_back(absl::StrCat(frame.session_id, "@", frame.timestamp_us, ":",
+                                     frame.cameras.size(), " cameras"));
+  }
+  // "<session>@<timestamp_us>:<n> cameras" per OnFrameAdmitted, in call order.
+  std::vector<std::string> admitted() const {
+    absl::MutexLock lock(&mu_);
+    return admitted_;
+  }
   std::vector<bool> model_failures() const {
     absl::MutexLock lock(&mu_);
     return model_failures_;
@@ -103,6 +114,7 @@ class RecordingObserver : public ServerObserver {
   std::vector<int> batch_sizes_ ABSL_GUARDED_BY(mu_);
   std::map<absl::StatusCode, int> finished_ ABSL_GUARDED_BY(mu_);
   std::vector<bool> model_failures_ ABSL_GUARDED_BY(mu_);
+  std::vector<std::string> admitted_ ABSL_GUARDED_BY(mu_);
 };
 
 BatcherOptions Options(int max_batch, int64_t delay_us, int max_queued = 64, int per_session = 8) {
@@ -359,6 +371,9 @@ TEST_F(BatcherTest, RefusedFramesTakeNothingAndNameTheirCause) {
   EXPECT_EQ(observer_.rejected(),
             (std::vector<RejectReason>{RejectReason::kUnknownSession, RejectReason::kInvalidFrame,
                                        RejectReason::kStaleTimestamp}));
+  // Only the frames taken are announced as admitted, once each, with their images.
+  const std::string cameras = absl::StrCat(TestFrame("s", 5, true).cameras.size(), " cameras");
+  EXPECT_EQ(observer_.admitted(), (std::vector<std::string>{"s@5:" + cameras, "s@6:" + cameras}));
 }
 
 TEST_F(BatcherTest, AModelFailureFailsOnlyItsBatch) {

@@ -3,7 +3,7 @@
 //
 // Core events come from the batcher and the session store; transport events from the gRPC layer.
 //
-// Threading: methods are called from the submitting thread (OnRejected), the inference worker
+// Threading: methods are called from the submitting thread (OnRejected, OnFrameAdmitted), the inference worker
 // (batches, frames, results), the preprocessing pool, the reaper and gRPC's callback threads. They must be thread-safe,
 // cheap and never block. They may be called with the Batcher's or the SessionStore's lock held
 // (so that successive gauge values arrive in order): they must not call back into either.
@@ -102,6 +102,11 @@ class ServerObserver {
   virtual void OnQueueDepth(int queued_frames) {}
   // Frames admitted and not yet finished (queued, preprocessing or running).
   virtual void OnFramesInFlight(int frames) {}
+  // Once per frame the batcher takes (Submit answered OK and the session admitted it; for a
+  // frame taken for a state-tier lookup, once the lookup admits it), on the admitting thread
+  // (the submitter's, or the restore thread's) with the batcher's lock held, before its images
+  // go to preprocessing. `frame` lives only for the call: copy what is needed, cheaply.
+  virtual void OnFrameAdmitted(const FrameRequest& frame) {}
   // A frame's images were decoded and normalised (or failed to), on the preprocessing pool.
   // Called with the batcher's lock held, once the frame is visible to the worker.
   virtual void OnPreprocessed(const absl::Status& status, int64_t preprocess_us) {}
@@ -160,6 +165,7 @@ class ForwardingObserver : public ServerObserver {
   void OnRejected(RejectReason reason) override { next_->OnRejected(reason); }
   void OnQueueDepth(int queued_frames) override { next_->OnQueueDepth(queued_frames); }
   void OnFramesInFlight(int frames) override { next_->OnFramesInFlight(frames); }
+  void OnFrameAdmitted(const FrameRequest& frame) override { next_->OnFrameAdmitted(frame); }
   void OnPreprocessed(const absl::Status& status, int64_t preprocess_us) override {
     next_->OnPreprocessed(status, preprocess_us);
   }

@@ -14,6 +14,7 @@ class Recorder final : public ServerObserver {
   void OnRejected(RejectReason) override { seen.push_back("rejected"); }
   void OnQueueDepth(int) override { seen.push_back("queue_depth"); }
   void OnFramesInFlight(int) override { seen.push_back("frames_in_flight"); }
+  void OnFrameAdmitted(const FrameRequest&) override { seen.push_back("admitted"); }
   void OnPreprocessed(const absl::Status&, int64_t) override { seen.push_back("preprocessed"); }
   void OnBatch(int, int64_t) override { seen.push_back("batch"); }
   void OnFrameFinished(const absl::Status&, const StageTimings&) override { seen.push_back("finished"); }
@@ -44,6 +45,7 @@ TEST(ForwardingObserverTest, PassesEveryEventOn) {
   o.OnRejected(RejectReason::kQueueFull);
   o.OnQueueDepth(1);
   o.OnFramesInFlight(1);
+  o.OnFrameAdmitted({});
   o.OnPreprocessed(absl::OkStatus(), 1);
   o.OnBatch(1, 1);
   o.OnFrameFinished(absl::OkStatus(), {});
@@ -63,8 +65,9 @@ TEST(ForwardingObserverTest, PassesEveryEventOn) {
   o.OnMemoryBound({});
   o.OnSessionCapacity(1);
   EXPECT_EQ(next.seen, (std::vector<std::string>{
-                           "rejected", "queue_depth", "frames_in_flight", "preprocessed", "batch",
-                           "finished", "result", "model_failure", "session_started",
+                           "rejected", "queue_depth", "frames_in_flight", "admitted",
+                           "preprocessed", "batch", "finished", "result", "model_failure",
+                           "session_started",
                            "session_ended", "history_reset", "session_count", "state_load",
                            "state_save", "written", "streams", "unauthenticated", "serving",
                            "frame_bytes", "memory_bound", "capacity"}));

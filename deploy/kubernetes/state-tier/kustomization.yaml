@@ -4,7 +4,9 @@
 # frames of history). Enable it in a variant with
 #   cd deploy/kubernetes/cpu && kustomize edit add component ../state-tier
 # With a managed Redis instead, drop redis.yaml from the resources below and set the address in
-# the patch.
+# the patch. Sync every frame suits the CPU variant's tiny preset (about 1 ms a snapshot); the GPU
+# variant's base preset takes about 72 ms a snapshot, so one writer keeps up with ~13 a second:
+# for 64 sessions at 10 Hz set --session_state_sync_every=50 or more (docs/operations.md).
 apiVersion: kustomize.config.k8s.io/v1alpha1
 kind: Component
 resources:

@@ -227,10 +227,15 @@ const char* CompressedImageFormat(const v1::Camera& camera) {
 }
 
 json CompressedImage(int64_t timestamp_us, const v1::Camera& camera) {
+  return CompressedImage(timestamp_us, camera.name(), CompressedImageFormat(camera), camera.data());
+}
+
+json CompressedImage(int64_t timestamp_us, const std::string& frame_id, const char* format,
+                     std::string_view data) {
   return {{"timestamp", Time(timestamp_us)},
-          {"frame_id", camera.name()},
-          {"data", absl::Base64Escape(camera.data())},
-          {"format", CompressedImageFormat(camera)}};
+          {"frame_id", frame_id},
+          {"data", absl::Base64Escape(absl::string_view(data.data(), data.size()))},
+          {"format", format}};
 }
 
 json CameraCalibration(int64_t timestamp_us, const v1::Camera& camera) {

@@ -18,6 +18,7 @@
 
 #include <cstdint>
 #include <string>
+#include <string_view>
 
 #include <nlohmann/json.hpp>
 
@@ -45,6 +46,9 @@ nlohmann::json FrameTransform(int64_t timestamp_us, const std::string& parent_fr
 const char* CompressedImageFormat(const v1::Camera& camera);
 // The camera's bytes as sent; only for a camera with a CompressedImageFormat.
 nlohmann::json CompressedImage(int64_t timestamp_us, const v1::Camera& camera);
+// `data` ("jpeg" or "png" bytes, `format`) as camera `frame_id`'s image.
+nlohmann::json CompressedImage(int64_t timestamp_us, const std::string& frame_id,
+                               const char* format, std::string_view data);
 // Only for a camera with 9 intrinsics.
 nlohmann::json CameraCalibration(int64_t timestamp_us, const v1::Camera& camera);
 

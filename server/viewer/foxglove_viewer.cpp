@@ -4,9 +4,12 @@
 #include <chrono>
 #include <deque>
 #include <map>
+#include <mutex>
 #include <optional>
+#include <set>
 #include <string_view>
 #include <utility>
+#include <vector>
 
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
@@ -50,11 +53,51 @@ constexpr int kMaxOpenRequests = 64;
 constexpr size_t kControlFactor = 4;
 constexpr size_t kControlSlack = 64;
 
-// The topic of a session's scene channel.
-std::string TopicOf(const std::string& tenant, const std::string& session_id) {
-  const std::string session = "/sessions/" + session_id + "/scene";
+// The topics of a session's channels begin with this.
+std::string SessionTopic(const std::string& tenant, const std::string& session_id) {
+  const std::string session = "/sessions/" + session_id;
   return tenant.empty() ? session : "/tenants/" + tenant + session;
 }
+
+// The receive time of a message about the frame at `timestamp_us`.
+uint64_t ReceiveTimeNs(int64_t timestamp_us) { return static_cast<uint64_t>(timestamp_us) * 1000u; }
+
+const char* CompressedImageFormat(ImageEncoding encoding) {
+  switch (encoding) {
+    case ImageEncoding::kJpeg: return "jpeg";
+    case ImageEncoding::kPng: return "png";
+    case ImageEncoding::kRawRgb8: return nullptr;
+  }
+  return nullptr;
+}
+
+v1::Pose WirePose(const Pose& pose) {
+  v1::Pose wire;
+  wire.mutable_translation()->set_x(pose.translation[0]);
+  wire.mutable_translation()->set_y(pose.translation[1]);
+  wire.mutable_translation()->set_z(pose.translation[2]);
+  wire.mutable_rotation()->set_w(pose.rotation[0]);
+  wire.mutable_rotation()->set_x(pose.rotation[1]);
+  wire.mutable_rotation()->set_y(pose.rotation[2]);
+  wire.mutable_rotation()->set_z(pose.rotation[3]);
+  return wire;
+}
+
+// What PublishAdmitted hands the io thread of one admitted frame.
+struct AdmittedFrame {
+  struct Camera {
+    std::string name;
+    const char* format = nullptr;  // CompressedImage's; nullptr: a raw camera (no image channel)
+    Pose cam_to_ego;
+    std::optional<std::string> data;  // the bytes as sent, when some viewer subscribes
+  };
+  SessionKey key;
+  int64_t timestamp_us = 0;
+  Pose ego_pose;
+  std::vector<Camera> cameras;
+  // The session's tf and camera channels are to be created (its first frame seen).
+  bool describes = false;
+};
 
 int HexDigit(char c) {
   if (c >= '0' && c <= '9') return c - '0';
@@ -136,6 +179,8 @@ class FoxgloveViewer::Impl {
 
   // Any thread.
   void Publish(const std::string& tenant, const FrameResult& result);
+  void PublishAdmitted(const FrameRequest& frame);
+  int64_t image_bytes_copied() const { return static_cast<int64_t>(image_bytes_.Value()); }
   void EndSession(const std::string& tenant, const std::string& session_id);
   void Stop();
   int port() const { return port_; }
@@ -157,21 +202,49 @@ class FoxgloveViewer::Impl {
  private:
   struct Channel {
     uint32_t id = 0;
-    std::string tenant;
     std::string topic;
-    // The session's latest result (a new subscription's first message) and, once a subscriber
-    // needed it, its message.
+    const char* schema_name = nullptr;
+  };
+  // A live session's channels.
+  struct LiveSession {
+    std::string tenant;
+    Channel scene;
+    // From the session's first admitted frame seen on.
+    std::optional<Channel> transforms;
+    std::map<std::string, Channel> cameras;  // by camera name: the JPEG and PNG cameras
+    // The session's latest result (a new scene subscription's first message) and, once a
+    // subscriber needed it, its message.
     std::shared_ptr<const FrameResult> latest;
     std::shared_ptr<const std::string> latest_message;
+  };
+  // What the viewers subscribe to of a session's tf and camera channels (PublishAdmitted's
+  // question, asked on the admitting thread).
+  struct Interest {
+    bool transforms = false;
+    std::set<std::string> cameras;
+    bool any() const { return transforms || !cameras.empty(); }
   };
 
   void Accept();
   void OnResult(const std::string& tenant, const std::shared_ptr<const FrameResult>& result);
+  void OnAdmitted(const AdmittedFrame& frame);
   void OnSessionEnded(const SessionKey& key);
+  // The session's entry, created (and its scene channel advertised) when new.
+  LiveSession& Session(const SessionKey& key);
+  // Creates the session's tf and camera channels from its first admitted frame and advertises them.
+  void Describe(LiveSession& session, const AdmittedFrame& frame);
+  void Advertise(const LiveSession& session, const std::vector<const Channel*>& channels);
+  // `payload` to every subscriber of the session's channel.
+  void SendToSubscribers(const LiveSession& session, uint32_t channel_id, uint64_t receive_time_ns,
+                         const std::shared_ptr<const std::string>& payload);
+  // Publishes to PublishAdmitted what the viewers subscribe to, after any change.
+  void UpdateInterest();
   json Advertisement(const Channel& channel) const;
-  // The SceneUpdate of the channel's latest result, built on first use.
-  static const std::shared_ptr<const std::string>& LatestMessage(Channel& channel);
-  Channel* VisibleChannel(const ViewerSession& viewer, uint32_t channel_id);
+  // The SceneUpdate of the session's latest result, built on first use.
+  static const std::shared_ptr<const std::string>& LatestMessage(LiveSession& session);
+  // The channel and its session, when the viewer may see it; {nullptr, nullptr} otherwise.
+  std::pair<LiveSession*, const Channel*> VisibleChannel(const ViewerSession& viewer,
+                                                         uint32_t channel_id);
   void Subscribe(ViewerSession& viewer, const json& subscriptions);
   void Unsubscribe(ViewerSession& viewer, const json& subscription_ids);
   void Refuse(const std::shared_ptr<HttpSession>& http, http::status status,
@@ -180,7 +253,10 @@ class FoxgloveViewer::Impl {
 
   const ViewerOptions options_;
   const TenantAuthenticator auth_;
-  const std::string scene_schema_ = foxglove::SchemaText(foxglove::kSceneUpdateSchema);
+  const std::map<std::string, std::string> schemas_ = {
+      {foxglove::kSceneUpdateSchema, foxglove::SchemaText(foxglove::kSceneUpdateSchema)},
+      {foxglove::kFrameTransformSchema, foxglove::SchemaText(foxglove::kFrameTransformSchema)},
+      {foxglove::kCompressedImageSchema, foxglove::SchemaText(foxglove::kCompressedImageSchema)}};
 
   prometheus::Gauge& viewers_gauge_;
   prometheus::Family<prometheus::Counter>& refused_;
@@ -191,6 +267,7 @@ class FoxgloveViewer::Impl {
   prometheus::Counter& skipped_viewer_queue_;
   prometheus::Counter& skipped_pending_;
   prometheus::Counter& slow_disconnects_;
+  prometheus::Counter& image_bytes_;
 
   // Destroyed after the members below (the acceptor, the viewer table); the handlers it still
   // holds then (connections, posted results) touch none of this class's members.
@@ -203,12 +280,18 @@ class FoxgloveViewer::Impl {
   // Viewers connected or in their handshake (Publish reads it without the io thread).
   std::atomic<int> viewer_count_{0};
   std::atomic<int> pending_results_{0};
+  std::atomic<int> pending_frames_{0};
+  // Sessions whose tf and camera channels exist or are being created (by a frame handed over),
+  // with what the viewers subscribe to of them. Written by the io thread, and by PublishAdmitted
+  // for a session's first frame.
+  std::mutex interest_mu_;
+  std::map<SessionKey, Interest> interest_;
   // HttpSessions alive (kMaxOpenRequests).
   const std::shared_ptr<std::atomic<int>> open_requests_ = std::make_shared<std::atomic<int>>(0);
 
   // Io thread only.
   std::map<ViewerSession*, std::shared_ptr<ViewerSession>> viewers_;
-  std::map<SessionKey, Channel> channels_;
+  std::map<SessionKey, LiveSession> sessions_;
   uint32_t next_channel_id_ = 1;
 };
 
@@ -408,9 +491,9 @@ FoxgloveViewer::Impl::Impl(const ViewerOptions& options, TenantAuthenticator aut
       refused_bad_request_(refused_.Add({{"reason", "bad_request"}})),
       skipped_(prometheus::BuildCounter()
                    .Name("mambabev_viewer_skipped_messages_total")
-                   .Help("Scene messages viewers did not get: a viewer's queue was full "
-                         "(viewer_queue), or results waiting for the viewer thread were at "
-                         "their limit (pending)")
+                   .Help("Messages viewers did not get: a viewer's queue was full "
+                         "(viewer_queue), or results or admitted frames waiting for the viewer "
+                         "thread were at their limit (pending)")
                    .Register(*registry)),
       skipped_viewer_queue_(skipped_.Add({{"reason", "viewer_queue"}})),
       skipped_pending_(skipped_.Add({{"reason", "pending"}})),
@@ -418,7 +501,12 @@ FoxgloveViewer::Impl::Impl(const ViewerOptions& options, TenantAuthenticator aut
                             .Name("mambabev_viewer_slow_disconnects_total")
                             .Help("Viewers disconnected because they did not read")
                             .Register(*registry)
-                            .Add({})) {}
+                            .Add({})),
+      image_bytes_(prometheus::BuildCounter()
+                       .Name("mambabev_viewer_image_bytes_total")
+                       .Help("Camera image bytes copied for viewers subscribed to a camera")
+                       .Register(*registry)
+                       .Add({})) {}
 
 absl::Status FoxgloveViewer::Impl::Listen() {
   const std::string& address = options_.listen_address;
@@ -472,6 +560,48 @@ void FoxgloveViewer::Impl::Publish(const std::string& tenant, const FrameResult&
   });
 }
 
+void FoxgloveViewer::Impl::PublishAdmitted(const FrameRequest& frame) {
+  if (viewer_count_.load(std::memory_order_acquire) == 0) return;
+  const SessionKey key(frame.tenant, frame.session_id);
+  Interest wanted;
+  bool describes = false;
+  {
+    std::lock_guard<std::mutex> lock(interest_mu_);
+    const auto [found, inserted] = interest_.try_emplace(key);
+    describes = inserted;
+    if (!found->second.any() && !describes) return;
+    wanted = found->second;
+  }
+  if (pending_frames_.fetch_add(1) >= options_.max_pending_frames) {
+    pending_frames_.fetch_sub(1);
+    skipped_pending_.Increment();
+    if (describes) {  // the next frame describes the session
+      std::lock_guard<std::mutex> lock(interest_mu_);
+      interest_.erase(key);
+    }
+    return;
+  }
+  auto admitted = std::make_shared<AdmittedFrame>();
+  admitted->key = key;
+  admitted->timestamp_us = frame.timestamp_us;
+  admitted->ego_pose = frame.ego_pose;
+  admitted->describes = describes;
+  for (const CameraInput& camera : frame.cameras) {
+    AdmittedFrame::Camera& out = admitted->cameras.emplace_back();
+    out.name = camera.name;
+    out.format = CompressedImageFormat(camera.encoding);
+    out.cam_to_ego = camera.cam_to_ego;
+    if (out.format != nullptr && wanted.cameras.count(camera.name) > 0) {
+      out.data = camera.data;
+      image_bytes_.Increment(static_cast<double>(camera.data.size()));
+    }
+  }
+  asio::post(io_, [this, admitted] {
+    pending_frames_.fetch_sub(1);
+    OnAdmitted(*admitted);
+  });
+}
+
 void FoxgloveViewer::Impl::EndSession(const std::string& tenant, const std::string& session_id) {
   if (stopped_.load()) return;
   asio::post(io_, [this, key = SessionKey(tenant, session_id)] { OnSessionEnded(key); });
@@ -487,7 +617,7 @@ void FoxgloveViewer::Impl::Stop() {
     for (auto& entry : viewers_) viewers.push_back(entry.second);
     for (auto& viewer : viewers) viewer->Close();
     viewers_.clear();
-    channels_.clear();
+    sessions_.clear();
     io_.stop();  // pending requests are dropped with the io_context
   });
   work_.reset();
@@ -556,15 +686,43 @@ void FoxgloveViewer::Impl::OnRequest(const std::shared_ptr<HttpSession>& http, R
 void FoxgloveViewer::Impl::UpdateViewerCount() {
   viewer_count_.store(static_cast<int>(viewers_.size()), std::memory_order_release);
   viewers_gauge_.Set(static_cast<double>(viewers_.size()));
-  if (viewers_.empty()) channels_.clear();  // nothing is kept while nobody watches
+  if (viewers_.empty()) sessions_.clear();  // nothing is kept while nobody watches
+  UpdateInterest();
+}
+
+void FoxgloveViewer::Impl::UpdateInterest() {
+  std::map<SessionKey, Interest> interest;
+  for (const auto& [key, session] : sessions_) {
+    if (!session.transforms) continue;
+    Interest& wanted = interest[key];
+    for (const auto& [raw, viewer] : viewers_) {
+      for (const auto& [subscription, channel_id] : viewer->subscriptions()) {
+        if (channel_id == session.transforms->id) wanted.transforms = true;
+        for (const auto& [camera, channel] : session.cameras) {
+          if (channel_id == channel.id) wanted.cameras.insert(camera);
+        }
+      }
+    }
+  }
+  std::lock_guard<std::mutex> lock(interest_mu_);
+  if (viewers_.empty()) {
+    interest_.clear();
+    return;
+  }
+  // Sessions being described by a frame handed over keep their (empty) entry.
+  for (auto& [key, wanted] : interest_) {
+    auto updated = interest.find(key);
+    wanted = updated == interest.end() ? Interest() : std::move(updated->second);
+  }
+  for (auto& [key, wanted] : interest) interest_.emplace(key, std::move(wanted));
 }
 
 json FoxgloveViewer::Impl::Advertisement(const Channel& channel) const {
   return {{"id", channel.id},
           {"topic", channel.topic},
           {"encoding", "json"},
-          {"schemaName", foxglove::kSceneUpdateSchema},
-          {"schema", scene_schema_},
+          {"schemaName", channel.schema_name},
+          {"schema", schemas_.at(channel.schema_name)},
           {"schemaEncoding", "jsonschema"}};
 }
 
@@ -575,88 +733,176 @@ void FoxgloveViewer::Impl::OnJoined(const std::shared_ptr<ViewerSession>& viewer
                     {"supportedEncodings", json::array()},
                     {"metadata", json::object()}});
   json channels = json::array();
-  for (const auto& [key, channel] : channels_) {
-    if (viewer->Sees(channel.tenant)) channels.push_back(Advertisement(channel));
+  for (const auto& [key, session] : sessions_) {
+    if (!viewer->Sees(session.tenant)) continue;
+    channels.push_back(Advertisement(session.scene));
+    if (session.transforms) channels.push_back(Advertisement(*session.transforms));
+    for (const auto& [camera, channel] : session.cameras) channels.push_back(Advertisement(channel));
   }
   if (!channels.empty()) viewer->SendText({{"op", "advertise"}, {"channels", channels}});
 }
 
 void FoxgloveViewer::Impl::OnLeft(ViewerSession* viewer) {
   if (stopped_.load() || viewers_.erase(viewer) == 0) return;
-  UpdateViewerCount();
+  UpdateViewerCount();  // and what its subscriptions asked of PublishAdmitted
+}
+
+FoxgloveViewer::Impl::LiveSession& FoxgloveViewer::Impl::Session(const SessionKey& key) {
+  auto found = sessions_.find(key);
+  if (found != sessions_.end()) return found->second;
+  LiveSession& session = sessions_[key];
+  session.tenant = key.first;
+  session.scene = {next_channel_id_++, SessionTopic(key.first, key.second) + "/scene",
+                   foxglove::kSceneUpdateSchema};
+  Advertise(session, {&session.scene});
+  return session;
+}
+
+void FoxgloveViewer::Impl::Describe(LiveSession& session, const AdmittedFrame& frame) {
+  const std::string topic = SessionTopic(frame.key.first, frame.key.second);
+  session.transforms = Channel{next_channel_id_++, topic + "/tf", foxglove::kFrameTransformSchema};
+  std::vector<const Channel*> added = {&*session.transforms};
+  for (const AdmittedFrame::Camera& camera : frame.cameras) {
+    if (camera.format == nullptr) continue;
+    const Channel& channel = session.cameras[camera.name] = {
+        next_channel_id_++, topic + "/" + camera.name + "/image", foxglove::kCompressedImageSchema};
+    added.push_back(&channel);
+  }
+  Advertise(session, added);
+}
+
+void FoxgloveViewer::Impl::Advertise(const LiveSession& session,
+                                     const std::vector<const Channel*>& channels) {
+  json advertised = json::array();
+  for (const Channel* channel : channels) advertised.push_back(Advertisement(*channel));
+  const json advertise = {{"op", "advertise"}, {"channels", advertised}};
+  std::vector<std::shared_ptr<ViewerSession>> viewers;
+  for (auto& entry : viewers_) viewers.push_back(entry.second);
+  for (const auto& viewer : viewers) {
+    if (viewer->joined() && viewer->Sees(session.tenant)) viewer->SendText(advertise);
+  }
+}
+
+void FoxgloveViewer::Impl::SendToSubscribers(const LiveSession& session, uint32_t channel_id,
+                                             uint64_t receive_time_ns,
+                                             const std::shared_ptr<const std::string>& payload) {
+  // Copied: a send may disconnect a viewer, which erases it from viewers_.
+  std::vector<std::shared_ptr<ViewerSession>> viewers;
+  for (auto& entry : viewers_) viewers.push_back(entry.second);
+  for (const auto& viewer : viewers) {
+    if (!viewer->joined() || !viewer->Sees(session.tenant)) continue;
+    for (const auto& [subscription, subscribed] : viewer->subscriptions()) {
+      if (subscribed != channel_id) continue;
+      if (!viewer->SendData(subscription, receive_time_ns, payload)) CountSkipped();
+    }
+  }
 }
 
 void FoxgloveViewer::Impl::OnResult(const std::string& tenant,
                                     const std::shared_ptr<const FrameResult>& result) {
   if (viewers_.empty()) return;
-  const SessionKey key(tenant, result->session_id);
-  auto found = channels_.find(key);
-  if (found == channels_.end()) {
-    Channel channel;
-    channel.id = next_channel_id_++;
-    channel.tenant = tenant;
-    channel.topic = TopicOf(tenant, result->session_id);
-    found = channels_.emplace(key, std::move(channel)).first;
-    const json advertise = {{"op", "advertise"},
-                            {"channels", json::array({Advertisement(found->second)})}};
-    for (auto& [raw, viewer] : viewers_) {
-      if (viewer->joined() && viewer->Sees(tenant)) viewer->SendText(advertise);
-    }
+  LiveSession& session = Session(SessionKey(tenant, result->session_id));
+  session.latest = result;
+  session.latest_message = nullptr;
+  SendToSubscribers(session, session.scene.id, ReceiveTimeNs(result->timestamp_us),
+                    LatestMessage(session));
+}
+
+void FoxgloveViewer::Impl::OnAdmitted(const AdmittedFrame& frame) {
+  if (viewers_.empty()) {
+    // UpdateViewerCount cleared what PublishAdmitted asked: forget the session.
+    std::lock_guard<std::mutex> lock(interest_mu_);
+    interest_.erase(frame.key);
+    return;
   }
-  Channel& channel = found->second;
-  channel.latest = result;
-  channel.latest_message = nullptr;
-  const uint64_t receive_time_ns = static_cast<uint64_t>(result->timestamp_us) * 1000u;
-  // Copied: a send may disconnect a viewer, which erases it from viewers_.
-  std::vector<std::shared_ptr<ViewerSession>> viewers;
-  for (auto& entry : viewers_) viewers.push_back(entry.second);
-  for (const auto& viewer : viewers) {
-    if (!viewer->joined() || !viewer->Sees(tenant)) continue;
-    for (const auto& [subscription, channel_id] : viewer->subscriptions()) {
-      if (channel_id != channel.id) continue;
-      if (!viewer->SendData(subscription, receive_time_ns, LatestMessage(channel))) CountSkipped();
-    }
+  auto found = sessions_.find(frame.key);
+  if (!frame.describes && (found == sessions_.end() || !found->second.transforms)) {
+    return;  // the session ended since; a later frame describes it anew
+  }
+  LiveSession& session = found != sessions_.end() ? found->second : Session(frame.key);
+  if (!session.transforms) {
+    Describe(session, frame);
+    UpdateInterest();
+  }
+  const uint64_t receive_time_ns = ReceiveTimeNs(frame.timestamp_us);
+  const uint32_t transforms = session.transforms->id;
+  SendToSubscribers(session, transforms, receive_time_ns,
+                    std::make_shared<const std::string>(
+                        foxglove::FrameTransform(frame.timestamp_us, "world", "ego",
+                                                 WirePose(frame.ego_pose))
+                            .dump()));
+  for (const AdmittedFrame::Camera& camera : frame.cameras) {
+    SendToSubscribers(session, transforms, receive_time_ns,
+                      std::make_shared<const std::string>(
+                          foxglove::FrameTransform(frame.timestamp_us, "ego", camera.name,
+                                                   WirePose(camera.cam_to_ego))
+                              .dump()));
+  }
+  for (const AdmittedFrame::Camera& camera : frame.cameras) {
+    const auto channel = session.cameras.find(camera.name);
+    if (!camera.data || channel == session.cameras.end()) continue;
+    SendToSubscribers(session, channel->second.id, receive_time_ns,
+                      std::make_shared<const std::string>(
+                          foxglove::CompressedImage(frame.timestamp_us, camera.name, camera.format,
+                                                    *camera.data)
+                              .dump()));
   }
 }
 
-const std::shared_ptr<const std::string>& FoxgloveViewer::Impl::LatestMessage(Channel& channel) {
-  if (channel.latest_message == nullptr) {
+const std::shared_ptr<const std::string>& FoxgloveViewer::Impl::LatestMessage(
+    LiveSession& session) {
+  if (session.latest_message == nullptr) {
     v1::FrameResult wire;
-    ResultToProto(*channel.latest, &wire);
+    ResultToProto(*session.latest, &wire);
     json update = foxglove::SceneUpdate(wire);
     // The live view's frame counter and latency: in the ego entity's metadata.
     update["entities"].back()["metadata"] = {
         {{"key", "frame_index"}, {"value", std::to_string(wire.frame_index())}},
         {{"key", "latency_us"}, {"value", std::to_string(wire.timings().total_us())}}};
-    channel.latest_message = std::make_shared<const std::string>(update.dump());
+    session.latest_message = std::make_shared<const std::string>(update.dump());
   }
-  return channel.latest_message;
+  return session.latest_message;
 }
 
 void FoxgloveViewer::Impl::OnSessionEnded(const SessionKey& key) {
-  auto found = channels_.find(key);
-  if (found == channels_.end()) return;
-  const Channel channel = found->second;
-  channels_.erase(found);
-  const json unadvertise = {{"op", "unadvertise"}, {"channelIds", json::array({channel.id})}};
+  {
+    std::lock_guard<std::mutex> lock(interest_mu_);
+    interest_.erase(key);
+  }
+  auto found = sessions_.find(key);
+  if (found == sessions_.end()) return;
+  const LiveSession session = std::move(found->second);
+  sessions_.erase(found);
+  std::set<uint32_t> ids = {session.scene.id};
+  if (session.transforms) ids.insert(session.transforms->id);
+  for (const auto& [camera, channel] : session.cameras) ids.insert(channel.id);
+  const json unadvertise = {{"op", "unadvertise"}, {"channelIds", ids}};
   std::vector<std::shared_ptr<ViewerSession>> viewers;
   for (auto& entry : viewers_) viewers.push_back(entry.second);
   for (const auto& viewer : viewers) {
-    if (!viewer->joined() || !viewer->Sees(channel.tenant)) continue;
+    if (!viewer->joined() || !viewer->Sees(session.tenant)) continue;
     std::map<uint32_t, uint32_t>& subscriptions = viewer->subscriptions();
     for (auto it = subscriptions.begin(); it != subscriptions.end();) {
-      it = it->second == channel.id ? subscriptions.erase(it) : std::next(it);
+      it = ids.count(it->second) > 0 ? subscriptions.erase(it) : std::next(it);
     }
     viewer->SendText(unadvertise);
   }
 }
 
-FoxgloveViewer::Impl::Channel* FoxgloveViewer::Impl::VisibleChannel(const ViewerSession& viewer,
-                                                                    uint32_t channel_id) {
-  for (auto& [key, channel] : channels_) {
-    if (channel.id == channel_id) return viewer.Sees(channel.tenant) ? &channel : nullptr;
+std::pair<FoxgloveViewer::Impl::LiveSession*, const FoxgloveViewer::Impl::Channel*>
+FoxgloveViewer::Impl::VisibleChannel(const ViewerSession& viewer, uint32_t channel_id) {
+  for (auto& [key, session] : sessions_) {
+    const Channel* channel = nullptr;
+    if (session.scene.id == channel_id) channel = &session.scene;
+    if (session.transforms && session.transforms->id == channel_id) channel = &*session.transforms;
+    for (const auto& [camera, camera_channel] : session.cameras) {
+      if (camera_channel.id == channel_id) channel = &camera_channel;
+    }
+    if (channel == nullptr) continue;
+    if (!viewer.Sees(session.tenant)) break;
+    return {&session, channel};
   }
-  return nullptr;
+  return {nullptr, nullptr};
 }
 
 void FoxgloveViewer::Impl::Subscribe(ViewerSession& viewer, const json& subscriptions) {
@@ -671,18 +917,21 @@ void FoxgloveViewer::Impl::Subscribe(ViewerSession& viewer, const json& subscrip
     }
     const uint32_t id = s["id"].get<uint32_t>();
     const uint32_t channel_id = s["channelId"].get<uint32_t>();
-    Channel* channel = VisibleChannel(viewer, channel_id);
+    const auto [session, channel] = VisibleChannel(viewer, channel_id);
     if (channel == nullptr) {
       viewer.SendText(StatusMessage(
           kStatusError, "subscribe: no channel " + std::to_string(channel_id)));
     } else if (!viewer.subscriptions().emplace(id, channel_id).second) {
       viewer.SendText(StatusMessage(
           kStatusError, "subscribe: subscription id " + std::to_string(id) + " is in use"));
-    } else if (channel->latest != nullptr) {
-      const uint64_t receive_time_ns = static_cast<uint64_t>(channel->latest->timestamp_us) * 1000u;
-      if (!viewer.SendData(id, receive_time_ns, LatestMessage(*channel))) CountSkipped();
+    } else if (channel == &session->scene && session->latest != nullptr) {
+      if (!viewer.SendData(id, ReceiveTimeNs(session->latest->timestamp_us),
+                           LatestMessage(*session))) {
+        CountSkipped();
+      }
     }
   }
+  UpdateInterest();
 }
 
 void FoxgloveViewer::Impl::Unsubscribe(ViewerSession& viewer, const json& subscription_ids) {
@@ -693,6 +942,7 @@ void FoxgloveViewer::Impl::Unsubscribe(ViewerSession& viewer, const json& subscr
   for (const json& id : subscription_ids) {
     if (id.is_number_unsigned()) viewer.subscriptions().erase(id.get<uint32_t>());
   }
+  UpdateInterest();
 }
 
 void FoxgloveViewer::Impl::OnClientText(ViewerSession& viewer, const std::string& text) {
@@ -713,9 +963,10 @@ FoxgloveViewer::~FoxgloveViewer() { Stop(); }
 absl::StatusOr<std::unique_ptr<FoxgloveViewer>> FoxgloveViewer::Start(
     const ViewerOptions& options, prometheus::Registry* registry) {
   if (options.max_viewers <= 0 || options.max_queued_messages <= 0 ||
-      options.max_pending_results <= 0) {
+      options.max_pending_results <= 0 || options.max_pending_frames <= 0) {
     return absl::InvalidArgumentError(
-        "viewer limits (max_viewers, max_queued_messages, max_pending_results) must be positive");
+        "viewer limits (max_viewers, max_queued_messages, max_pending_results, "
+        "max_pending_frames) must be positive");
   }
   TenantAuthenticator auth;
   if (!options.auth_tokens_file.empty()) {
@@ -733,12 +984,14 @@ absl::StatusOr<std::unique_ptr<FoxgloveViewer>> FoxgloveViewer::Start(
 void FoxgloveViewer::Publish(const std::string& tenant, const FrameResult& result) {
   impl_->Publish(tenant, result);
 }
+void FoxgloveViewer::PublishAdmitted(const FrameRequest& frame) { impl_->PublishAdmitted(frame); }
 void FoxgloveViewer::EndSession(const std::string& tenant, const std::string& session_id) {
   impl_->EndSession(tenant, session_id);
 }
 void FoxgloveViewer::Stop() { impl_->Stop(); }
 int FoxgloveViewer::port() const { return impl_->port(); }
 int64_t FoxgloveViewer::skipped_messages() const { return impl_->skipped_messages(); }
+int64_t FoxgloveViewer::image_bytes_copied() const { return impl_->image_bytes_copied(); }
 int64_t FoxgloveViewer::refused_upgrades(const std::string& reason) const {
   return impl_->refused(reason);
 }

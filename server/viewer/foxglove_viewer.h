@@ -3,12 +3,21 @@
 // which Foxglove Studio, Lichtblick and the built-in page (GET / on the same port,
 // server/viewer/web/index.html) speak. Over Boost.Beast.
 //
-// Per live session one channel, topic "/sessions/<session id>/scene" ("/tenants/<tenant>/sessions/
-// <session id>/scene" for a non-empty tenant), schema foxglove.SceneUpdate: advertised at the
-// session's first result seen while a viewer is connected, unadvertised when the session ends.
-// A subscriber gets the session's latest result at once, then one binary message-data frame per
-// result (its receive time: the frame's timestamp), in frame order; the ego entity's metadata
-// adds frame_index and latency_us (the result's total_us) to foxglove/scene_messages.h's update. Viewers only read: subscribe and unsubscribe are the client
+// Per live session, under "/sessions/<session id>" ("/tenants/<tenant>/sessions/<session id>"
+// for a non-empty tenant), these channels:
+//   .../scene            foxglove.SceneUpdate: advertised at the session's first result or
+//                        admitted frame seen while a viewer is connected. A subscriber gets the
+//                        session's latest result at once, then one message per result (its
+//                        receive time: the frame's timestamp), in frame order; the ego entity's
+//                        metadata adds frame_index and latency_us (the result's total_us) to
+//                        foxglove/scene_messages.h's update.
+//   .../tf               foxglove.FrameTransform: per admitted frame world -> ego (its ego pose),
+//                        then ego -> each camera (its cam_to_ego), at the frame's timestamp.
+//   .../<camera>/image   foxglove.CompressedImage per JPEG or PNG camera: the bytes as they
+//                        arrived (no decode or encode), per admitted frame.
+// The tf and camera channels are advertised at the session's first admitted frame seen while a
+// viewer is connected, and serve frames admitted after a subscription. Every channel of a session
+// is unadvertised when it ends. Viewers only read: subscribe and unsubscribe are the client
 // operations served; every other one is answered with an error status and changes nothing.
 //
 // Security: with tokens (the gRPC server's --auth_tokens_file, tenant_auth.h) the upgrade request
@@ -23,7 +32,11 @@
 // are called by the server core (the inference worker, possibly under the batcher's lock; the
 // reaper): they never block and never call back into the core. With no viewer connected,
 // Publish keeps nothing; results handed over and not yet fanned out are bounded by
-// max_pending_results (beyond: skipped, counted). Stop (or the destructor) joins the io thread.
+// max_pending_results (beyond: skipped, counted). PublishAdmitted (the batcher's admitting
+// thread, under its lock) copies poses and only the cameras some viewer subscribes to, and
+// nothing at all for a session whose tf and camera channels nobody subscribes to (once a session
+// is advertised, a lookup under a mutex of the viewer's own); frames handed over and not yet fanned
+// out are bounded by max_pending_frames. Stop (or the destructor) joins the io thread.
 #pragma once
 
 #include <atomic>
@@ -50,6 +63,9 @@ struct ViewerOptions {
   // Results handed over by Publish and not yet fanned out; beyond, a result is skipped for every
   // viewer. Must be positive.
   int max_pending_results = 64;
+  // Admitted frames (poses and the subscribed cameras' bytes) handed over by PublishAdmitted and
+  // not yet fanned out; beyond, a frame is skipped for every viewer. Must be positive.
+  int max_pending_frames = 8;
   // Tokens file (tenant_auth.h); empty: open.
   std::string auth_tokens_file;
   // serverInfo's name.
@@ -67,7 +83,10 @@ class FoxgloveViewer {
 
   // A successful result of `tenant`'s session (the ServerObserver's OnFrameResult).
   void Publish(const std::string& tenant, const FrameResult& result);
-  // The session ended: its channel is unadvertised.
+  // A frame the batcher admitted (the ServerObserver's OnFrameAdmitted), for its session's tf and
+  // camera channels.
+  void PublishAdmitted(const FrameRequest& frame);
+  // The session ended: its channels are unadvertised.
   void EndSession(const std::string& tenant, const std::string& session_id);
   // Closes every connection and the listener, then joins the io thread. Idempotent.
   void Stop();
@@ -76,6 +95,8 @@ class FoxgloveViewer {
   // Counter values, as exported.
   int64_t skipped_messages() const;
   int64_t refused_upgrades(const std::string& reason) const;
+  // Camera bytes PublishAdmitted copied for subscribers.
+  int64_t image_bytes_copied() const;
 
   class Impl;
 

@@ -1,11 +1,12 @@
 // FoxgloveViewer against Boost.Beast WebSocket clients in the test: the protocol's messages and
-// their order, tenants and tokens, the viewer limit, read-only clients, and a viewer that stops
-// reading (skipped messages counted, the others served every one); ViewerObserver's place in the
-// observer chain.
+// their order (scenes, transforms, camera images), tenants and tokens, the viewer limit, read-only
+// clients, a viewer that stops reading (skipped messages counted, the others served every one),
+// no image copied while nobody subscribes to it; ViewerObserver's place in the observer chain.
 #include "server/viewer/foxglove_viewer.h"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <map>
@@ -16,6 +17,8 @@
 
 #include <unistd.h>
 
+#include <cmath>
+
 #include <boost/asio/connect.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -24,6 +27,7 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
+#include "absl/strings/escaping.h"
 #include "server/viewer/viewer_observer.h"
 #include "server/viewer/viewer_page.h"
 
@@ -54,6 +58,42 @@ FrameResult MakeResult(const std::string& session, int64_t frame_index, int dete
     r.detections.push_back(d);
   }
   return r;
+}
+
+// Bytes that stand for a camera's encoded image (the viewer never decodes them).
+std::string ImageBytes(const std::string& camera, int64_t timestamp_us) {
+  return std::string("\xFF\xD8\x00\x01", 4) + camera + std::to_string(timestamp_us);
+}
+
+// An admitted frame: the ego turned by 0.4 rad at (10.5, -3.25, 0.5); a JPEG front camera, a PNG
+// back camera and a raw one (which has no image channel).
+FrameRequest MakeFrame(const std::string& tenant, const std::string& session, int64_t timestamp_us) {
+  FrameRequest frame;
+  frame.tenant = tenant;
+  frame.session_id = session;
+  frame.timestamp_us = timestamp_us;
+  frame.ego_pose.translation = {10.5, -3.25, 0.5};
+  frame.ego_pose.rotation = {std::cos(0.2), 0.0, 0.0, std::sin(0.2)};
+  const std::vector<std::pair<std::string, ImageEncoding>> cameras = {
+      {"CAM_FRONT", ImageEncoding::kJpeg},
+      {"CAM_BACK", ImageEncoding::kPng},
+      {"CAM_RAW", ImageEncoding::kRawRgb8}};
+  for (size_t i = 0; i < cameras.size(); ++i) {
+    CameraInput& camera = frame.cameras.emplace_back();
+    camera.name = cameras[i].first;
+    camera.encoding = cameras[i].second;
+    camera.data = ImageBytes(camera.name, timestamp_us);
+    camera.cam_to_ego.translation = {1.0 + static_cast<double>(i), 0.0, 1.5};
+  }
+  return frame;
+}
+
+// Topic -> channel id of an advertisement.
+std::map<std::string, uint32_t> ChannelsOf(const json& advertise) {
+  EXPECT_EQ(advertise["op"], "advertise");
+  std::map<std::string, uint32_t> channels;
+  for (const json& channel : advertise["channels"]) channels[channel["topic"]] = channel["id"];
+  return channels;
 }
 
 // A binary message-data frame.
@@ -194,6 +234,17 @@ class FoxgloveViewerTest : public ::testing::Test {
     EXPECT_EQ(info["capabilities"], json::array());
   }
 
+  // Returns once the viewer has handled every message `client` sent before (they are handled in
+  // order, and an unknown channel is answered).
+  static void Sync(Client& client) {
+    client.Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 999}, {"channelId", 999}}}}});
+    ASSERT_EQ(client.ReadText()["message"], "subscribe: no channel 999");
+  }
+  static void Subscribe(Client& client, uint32_t subscription, uint32_t channel) {
+    client.Send({{"op", "subscribe"},
+                 {"subscriptions", {{{"id", subscription}, {"channelId", channel}}}}});
+  }
+
   prometheus::Registry registry_;
   std::unique_ptr<FoxgloveViewer> viewer_;
 };
@@ -235,6 +286,121 @@ TEST_F(FoxgloveViewerTest, AdvertisesASessionStreamsItsScenesInOrderAndUnadverti
   const json unadvertise = client.ReadText();
   EXPECT_EQ(unadvertise["op"], "unadvertise");
   EXPECT_EQ(unadvertise["channelIds"], json::array({channel_id}));
+}
+
+TEST_F(FoxgloveViewerTest, ServesTheEgoAndCameraTransformsAndASubscribedCamerasBytesAsSent) {
+  StartViewer();
+  Client client;
+  Join(client);
+  viewer_->PublishAdmitted(MakeFrame("", "s1", 1'000'000));
+  // The session's first frame: its scene channel, then the others (none for the raw camera).
+  const std::map<std::string, uint32_t> scene = ChannelsOf(client.ReadText());
+  ASSERT_EQ(scene.size(), 1u);
+  ASSERT_EQ(scene.count("/sessions/s1/scene"), 1u);
+  const json advertise = client.ReadText();
+  std::map<std::string, uint32_t> channels = ChannelsOf(advertise);
+  std::vector<std::string> topics;
+  for (const auto& [topic, id] : channels) topics.push_back(topic);
+  EXPECT_EQ(topics, (std::vector<std::string>{"/sessions/s1/CAM_BACK/image",
+                                              "/sessions/s1/CAM_FRONT/image", "/sessions/s1/tf"}));
+  EXPECT_EQ(advertise["channels"][0]["schemaName"], "foxglove.FrameTransform");
+  EXPECT_EQ(advertise["channels"][1]["schemaName"], "foxglove.CompressedImage");
+  EXPECT_EQ(json::parse(advertise["channels"][1]["schema"].get<std::string>())["title"],
+            "foxglove.CompressedImage");
+  viewer_->PublishAdmitted(MakeFrame("", "s1", 1'500'000));  // nobody subscribes: nothing sent
+  EXPECT_EQ(viewer_->image_bytes_copied(), 0);
+
+  Subscribe(client, 1, channels["/sessions/s1/tf"]);
+  Subscribe(client, 2, channels["/sessions/s1/CAM_FRONT/image"]);
+  Sync(client);
+  const FrameRequest frame = MakeFrame("", "s1", 2'000'000);
+  viewer_->PublishAdmitted(frame);
+  // world -> ego, then ego -> each camera, then the subscribed camera's image.
+  const MessageData ego = client.ReadData();
+  EXPECT_EQ(ego.subscription, 1u);
+  EXPECT_EQ(ego.receive_time_ns, 2'000'000'000u);
+  EXPECT_EQ(ego.message["parent_frame_id"], "world");
+  EXPECT_EQ(ego.message["child_frame_id"], "ego");
+  EXPECT_EQ(ego.message["timestamp"], json({{"sec", 2}, {"nsec", 0}}));
+  EXPECT_EQ(ego.message["translation"], json({{"x", 10.5}, {"y", -3.25}, {"z", 0.5}}));
+  EXPECT_EQ(ego.message["rotation"],
+            json({{"x", 0.0}, {"y", 0.0}, {"z", std::sin(0.2)}, {"w", std::cos(0.2)}}));
+  for (const CameraInput& camera : frame.cameras) {
+    const MessageData transform = client.ReadData();
+    EXPECT_EQ(transform.subscription, 1u);
+    EXPECT_EQ(transform.message["parent_frame_id"], "ego");
+    EXPECT_EQ(transform.message["child_frame_id"], camera.name);
+    EXPECT_EQ(transform.message["translation"]["x"], camera.cam_to_ego.translation[0]);
+  }
+  const MessageData image = client.ReadData();
+  EXPECT_EQ(image.subscription, 2u);
+  EXPECT_EQ(image.receive_time_ns, 2'000'000'000u);
+  EXPECT_EQ(image.message["frame_id"], "CAM_FRONT");
+  EXPECT_EQ(image.message["format"], "jpeg");
+  std::string decoded;
+  ASSERT_TRUE(absl::Base64Unescape(image.message["data"].get<std::string>(), &decoded));
+  EXPECT_EQ(decoded, frame.cameras[0].data);
+  // Only the subscribed camera's bytes were copied.
+  EXPECT_EQ(viewer_->image_bytes_copied(), static_cast<int64_t>(frame.cameras[0].data.size()));
+
+  viewer_->EndSession("", "s1");
+  const json unadvertise = client.ReadText();  // no other message came before it
+  EXPECT_EQ(unadvertise["op"], "unadvertise");
+  std::vector<uint32_t> ids = {scene.begin()->second};
+  for (const auto& [topic, id] : channels) ids.push_back(id);
+  std::sort(ids.begin(), ids.end());
+  EXPECT_EQ(unadvertise["channelIds"], json(ids));
+}
+
+TEST_F(FoxgloveViewerTest, NoImageIsCopiedOrSentWhileNobodySubscribesToItsCamera) {
+  StartViewer();
+  viewer_->PublishAdmitted(MakeFrame("", "s1", 1'000'000));  // no viewer
+  Client client;
+  Join(client);
+  viewer_->PublishAdmitted(MakeFrame("", "s1", 2'000'000));
+  ASSERT_EQ(ChannelsOf(client.ReadText()).count("/sessions/s1/scene"), 1u);
+  std::map<std::string, uint32_t> channels = ChannelsOf(client.ReadText());
+  Subscribe(client, 1, channels["/sessions/s1/tf"]);
+  Subscribe(client, 2, channels["/sessions/s1/CAM_BACK/image"]);
+  client.Send({{"op", "unsubscribe"}, {"subscriptionIds", {2}}});
+  Sync(client);
+  for (int64_t t = 3'000'000; t <= 5'000'000; t += 1'000'000) {
+    viewer_->PublishAdmitted(MakeFrame("", "s1", t));
+    for (int transform = 0; transform < 4; ++transform) {
+      EXPECT_EQ(client.ReadData().receive_time_ns, static_cast<uint64_t>(t) * 1000);
+    }
+  }
+  viewer_->EndSession("", "s1");
+  EXPECT_EQ(client.ReadText()["op"], "unadvertise");  // no image came before it
+  EXPECT_EQ(viewer_->image_bytes_copied(), 0);
+}
+
+TEST_F(FoxgloveViewerTest, AViewerSeesOnlyItsTenantsTransformAndCameraChannels) {
+  ViewerOptions options;
+  options.auth_tokens_file = TokensFile();
+  StartViewer(options);
+  Client alpha, beta;
+  Join(alpha, "/?token=tok-a");
+  Join(beta, "/?token=tok-b");
+  viewer_->PublishAdmitted(MakeFrame("beta", "b1", 1'000'000));
+  viewer_->PublishAdmitted(MakeFrame("alpha", "a1", 1'000'000));
+  ASSERT_EQ(ChannelsOf(beta.ReadText()).count("/tenants/beta/sessions/b1/scene"), 1u);
+  std::map<std::string, uint32_t> beta_channels = ChannelsOf(beta.ReadText());
+  ASSERT_EQ(beta_channels.count("/tenants/beta/sessions/b1/CAM_FRONT/image"), 1u);
+  // beta's session came first: alpha's first advertisements are its own.
+  ASSERT_EQ(ChannelsOf(alpha.ReadText()).count("/tenants/alpha/sessions/a1/scene"), 1u);
+  ASSERT_EQ(ChannelsOf(alpha.ReadText()).count("/tenants/alpha/sessions/a1/tf"), 1u);
+  for (const auto& [topic, id] : beta_channels) {
+    Subscribe(alpha, id, id);
+    EXPECT_EQ(alpha.ReadText()["message"], "subscribe: no channel " + std::to_string(id));
+  }
+  Sync(alpha);
+  viewer_->PublishAdmitted(MakeFrame("beta", "b1", 2'000'000));
+  viewer_->EndSession("beta", "b1");
+  viewer_->EndSession("alpha", "a1");
+  EXPECT_EQ(alpha.ReadText()["op"], "unadvertise");  // alpha got nothing of beta's frame
+  EXPECT_EQ(beta.ReadText()["op"], "unadvertise");
+  EXPECT_EQ(viewer_->image_bytes_copied(), 0);
 }
 
 TEST_F(FoxgloveViewerTest, AViewerSeesOnlyItsTenantsSessionsAndAnUnknownTokenIsRefused) {
@@ -408,13 +574,15 @@ TEST_F(FoxgloveViewerTest, PublishKeepsNothingWithoutViewersAndAdvertisesLiveSes
   EXPECT_EQ(advertise["channels"][0]["id"], channel);
 }
 
-// Counts the two events the viewer's link acts on (ForwardingObserver's test covers the rest).
+// Counts the events the viewer's link acts on (ForwardingObserver's test covers the rest).
 class ResultAndEndCounter final : public ServerObserver {
  public:
+  void OnFrameAdmitted(const FrameRequest&) override { ++admitted; }
   void OnFrameResult(const std::string&, const FrameResult&) override { ++results; }
   void OnSessionEnded(const std::string&, const std::string&, SessionEndReason) override {
     ++ends;
   }
+  int admitted = 0;
   int results = 0;
   int ends = 0;
 };
@@ -430,8 +598,11 @@ TEST_F(FoxgloveViewerTest, TheObserverPassesEventsOnAndKeepsARestartedScenesChan
   observer.OnSessionEnded("", "s1", SessionEndReason::kSceneRestart);
   client.Send({{"op", "subscribe"}, {"subscriptions", {{{"id", 1}, {"channelId", channel}}}}});
   EXPECT_EQ(client.ReadData().subscription, 1u);  // the channel outlived the restart
+  observer.OnFrameAdmitted(MakeFrame("", "s1", 3'000'000));
+  EXPECT_EQ(ChannelsOf(client.ReadText()).count("/sessions/s1/tf"), 1u);
   observer.OnSessionEnded("", "s1", SessionEndReason::kIdleTtl);
-  EXPECT_EQ(client.ReadText()["channelIds"], json::array({channel}));
+  EXPECT_EQ(client.ReadText()["channelIds"].size(), 4u);  // scene, tf, two cameras
+  EXPECT_EQ(next.admitted, 1);
   EXPECT_EQ(next.results, 1);
   EXPECT_EQ(next.ends, 2);
 }

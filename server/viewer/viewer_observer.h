@@ -1,8 +1,9 @@
 // The live viewer's place in the observer chain (server/core/server_observer.h): passes every
-// event on to the next observer (metrics) and hands successful results and session ends to the
-// viewer. Sits between the watch hub and the metrics: MambaBevServer's observer.
+// event on to the next observer (metrics) and hands admitted frames, successful results and
+// session ends to the viewer. Sits between the watch hub and the metrics: MambaBevServer's observer.
 //
-// Threading: as ServerObserver; FoxgloveViewer::Publish and EndSession never block.
+// Threading: as ServerObserver; FoxgloveViewer's PublishAdmitted, Publish and EndSession never
+// block.
 #pragma once
 
 #include <string>
@@ -18,6 +19,10 @@ class ViewerObserver final : public ForwardingObserver {
   ViewerObserver(FoxgloveViewer* viewer, ServerObserver* next)
       : ForwardingObserver(next), viewer_(viewer) {}
 
+  void OnFrameAdmitted(const FrameRequest& frame) override {
+    ForwardingObserver::OnFrameAdmitted(frame);
+    viewer_->PublishAdmitted(frame);
+  }
   void OnFrameResult(const std::string& tenant, const FrameResult& result) override {
     ForwardingObserver::OnFrameResult(tenant, result);
     viewer_->Publish(tenant, result);

@@ -1,7 +1,11 @@
 // The whole bevformer-tiny network against the PyTorch reference written from BEVFormer's code
 // (model/encoder/bevformer_reference.py, `network`): random weights under BEVFormer's names, six
 // random images, a first frame without history and a second after a turn that reads the first
-// frame's BEV map. The BEV maps and the decoded boxes must agree to 1e-4 (relative).
+// frame's BEV map. The reference gets what BEVFormer's pipeline makes (lidar2img from the LiDAR
+// extrinsic and the cameras, BEVFormer's can_bus with its prev-delta step); the network gets what
+// the server makes (ego2img from cam_to_ego and the intrinsics, CanBusVector and
+// CurrentToPrevious of the ego poses). The BEV maps and the boxes, the reference's turned into
+// the ego frame as a nuScenes evaluation turns them, must agree to 1e-4 (relative).
 //
 // Under CTest the images are 128 x 224 (the network is bevformer-tiny's otherwise); with
 // MAMBABEV_BEVFORMER_IMAGE=480x800 the check runs at bevformer-tiny's own size (docs/weights.md).
@@ -10,10 +14,13 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <array>
 #include <filesystem>
 #include <map>
 #include <string>
+#include <vector>
 
+#include "model/core/camera_rig.h"
 #include "model/core/ego_motion.h"
 #include "model/core/weights.h"
 #include "model/mambabev.h"
@@ -76,24 +83,55 @@ double RelativeError(const torch::Tensor& actual, const torch::Tensor& expected)
   return ((actual - expected).abs().max() / expected.abs().max()).item<double>();
 }
 
-// Measured (128 x 224 images): 4.5e-6 (BEV map) and 1.0e-5 (boxes, scores) for the first frame,
-// 3.1e-6 and 1.3e-5 after the turn.
+// Measured (128 x 224 images): 3.5e-6 (BEV map) and 3.0e-5 (boxes, scores) for the first frame,
+// 3.1e-6 and 5.4e-6 after the turn.
 constexpr double kTolerance = 1e-4;
 
-// As in temporal_self_attention_test.cpp: the reference's ego pose as BEVFormer's LiDAR frame.
-Pose LidarPose(const torch::Tensor& xy_yaw) {
-  const double yaw = xy_yaw[2].item<double>() - M_PI / 2;
-  Pose p;
-  p.translation = {xy_yaw[0].item<double>(), xy_yaw[1].item<double>(), 0.0};
-  p.rotation = {std::cos(yaw / 2), 0.0, 0.0, std::sin(yaw / 2)};
-  return p;
+// Row `frame` of the fixture's ego poses (x, y, z, yaw): a pose turned about z only.
+Pose EgoPose(int64_t frame) {
+  const torch::Tensor p = At("input.ego_poses")[frame];
+  const double yaw = p[3].item<double>();
+  Pose pose;
+  pose.translation = {p[0].item<double>(), p[1].item<double>(), p[2].item<double>()};
+  pose.rotation = {std::cos(yaw / 2), 0.0, 0.0, std::sin(yaw / 2)};
+  return pose;
 }
 
 torch::Tensor ToTensor(const Mat4& m) {
-  torch::Tensor t = torch::empty({1, 4, 4}, torch::kFloat32);
+  torch::Tensor t = torch::empty({4, 4}, torch::kFloat32);
   for (int i = 0; i < 4; ++i)
-    for (int j = 0; j < 4; ++j) t[0][i][j] = static_cast<float>(m[i][j]);
+    for (int j = 0; j < 4; ++j) t[i][j] = static_cast<float>(m[i][j]);
   return t;
+}
+
+// ego2img of every camera as the server's preprocessing computes it: K * inv(cam_to_ego).
+torch::Tensor EgoToImages() {
+  const torch::Tensor poses = At("input.cam_to_ego").to(torch::kFloat64);
+  const torch::Tensor intrinsics = At("input.intrinsics").to(torch::kFloat64);
+  std::vector<torch::Tensor> mats;
+  for (int64_t cam = 0; cam < poses.size(0); ++cam) {
+    CameraCalibration camera;
+    for (int i = 0; i < 3; ++i) {
+      camera.cam_to_ego.translation[i] = poses[cam][i].item<double>();
+      for (int j = 0; j < 3; ++j) camera.intrinsics[i][j] = intrinsics[cam][i][j].item<double>();
+    }
+    for (int i = 0; i < 4; ++i) camera.cam_to_ego.rotation[i] = poses[cam][3 + i].item<double>();
+    mats.push_back(ToTensor(EgoToImage(camera, 1.0)));
+  }
+  return torch::stack(mats);
+}
+
+// CanBusVector of frame `frame` after `previous` (or none), with the fixture's CAN signals.
+torch::Tensor CanBus(int64_t frame, const Pose* previous) {
+  const torch::Tensor s = At("input.can_signals").to(torch::kFloat64);
+  CanSignals signals;
+  for (int i = 0; i < 3; ++i) {
+    signals.acceleration_mps2[i] = s[i].item<double>();
+    signals.rotation_rate_radps[i] = s[3 + i].item<double>();
+    signals.velocity_mps[i] = s[6 + i].item<double>();
+  }
+  const std::array<float, 18> can = CanBusVector(EgoPose(frame), previous, signals);
+  return torch::tensor(std::vector<float>(can.begin(), can.end()));
 }
 
 MambaBEV LoadedNetwork() {
@@ -146,10 +184,16 @@ TEST(BevFormerNetworkTest, FirstFrameAndATurnMatchTheReference) {
   torch::NoGradGuard no_grad;
   MambaBEV net = LoadedNetwork();
 
+  // The reference's LiDAR extrinsic is the preset's.
+  const ModelConfig& config = net->config();
+  const torch::Tensor lidar_to_ego = At("input.lidar_to_ego");
+  for (int i = 0; i < 3; ++i) EXPECT_FLOAT_EQ(config.lidar_to_ego_translation[i], lidar_to_ego[i].item<float>());
+  for (int i = 0; i < 4; ++i) EXPECT_FLOAT_EQ(config.lidar_to_ego_rotation[i], lidar_to_ego[3 + i].item<float>());
+
   BatchInput first;
   first.images = At("input.images").unsqueeze(0);
-  first.ego2img = At("input.lidar2img").unsqueeze(0);
-  first.can_bus = At("input.can_bus_first").unsqueeze(0);
+  first.ego2img = EgoToImages().unsqueeze(0);
+  first.can_bus = CanBus(0, nullptr).unsqueeze(0);
   first.cur_to_prev = torch::eye(4).unsqueeze(0);
   first.has_prev = torch::tensor({false});
   const BatchOutput one = net->forward(first);
@@ -159,8 +203,9 @@ TEST(BevFormerNetworkTest, FirstFrameAndATurnMatchTheReference) {
   ExpectSameDetections(one.detections[0], "first", "first frame");
 
   BatchInput turn = first;
-  turn.can_bus = At("input.can_bus_turn").unsqueeze(0);
-  turn.cur_to_prev = ToTensor(CurrentToPrevious(LidarPose(At("input.prev_pose")), LidarPose(At("input.cur_pose"))));
+  const Pose previous = EgoPose(0);
+  turn.can_bus = CanBus(1, &previous).unsqueeze(0);
+  turn.cur_to_prev = ToTensor(CurrentToPrevious(previous, EgoPose(1))).unsqueeze(0);
   turn.prev_bev = one.bev;
   turn.has_prev = torch::tensor({true});
   const BatchOutput two = net->forward(turn);

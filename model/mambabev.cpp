@@ -2,6 +2,7 @@
 
 #include "model/encoder/bev_encoder.h"
 #include "model/encoder/bev_geometry.h"
+#include "model/grid_frame.h"
 #include "model/head/agents.h"
 #include "model/head/box_decoder.h"
 #include "model/head/detr_decoder.h"
@@ -228,12 +229,17 @@ MambaBEVImpl::ImageFeatures MambaBEVImpl::EncodeImages(const BatchInput& input) 
 
 BatchOutput MambaBEVImpl::forward(const BatchInput& input, EndToEndHeads heads) {
   const ImageFeatures features = EncodeImages(input);
-  return head_->forward(features.flat, features.shapes, input, heads);
+  BatchOutput out = head_->forward(features.flat, features.shapes, InGridFrame(input, config_), heads);
+  if (config_.bev_frame == BevFrame::kLidar) {
+    for (Detections& d : out.detections) d = DetectionsToEgo(d, config_);
+    if (out.plan.defined()) out.plan = GroundPointsToEgo(out.plan, config_);
+  }
+  return out;
 }
 
 torch::Tensor MambaBEVImpl::EncodeBev(const BatchInput& input) {
   const ImageFeatures features = EncodeImages(input);
-  return head_->EncodeBev(features.flat, features.shapes, input);
+  return head_->EncodeBev(features.flat, features.shapes, InGridFrame(input, config_));
 }
 
 void MambaBEVImpl::PrepareForInference() { img_backbone_->PrepareForInference(); }

@@ -8,7 +8,8 @@
 // depend on what else is in the batch (in eval mode). Module names follow BEVFormer's tree
 // (img_backbone.*, img_neck.*, pts_bbox_head.*) so BEVFormer checkpoints map onto the shared parts.
 //
-// BEV grid convention (ego frame: x forward, y left, z up; metres):
+// BEV grid convention (ego frame: x forward, y left, z up; metres; under bev_frame lidar the same
+// in the LiDAR frame, x right, y forward: model/grid_frame.h):
 //   cell (ix, iy), query index iy * bev_w + ix, has centre
 //     x = pc_range.x_min + (ix + 0.5) * cell_x,   y = pc_range.y_min + (iy + 0.5) * cell_y.
 //   Cell (0, 0) is the rear-right corner; ix grows forward (x), iy grows to the left (y).
@@ -32,7 +33,7 @@ namespace mambabev {
 struct BatchInput {
   torch::Tensor images;       // [B, Ncam, 3, image_height, image_width], normalised, padded
   torch::Tensor ego2img;      // [B, Ncam, 4, 4] float32: ego frame (m) -> pixels of the resized image
-  torch::Tensor can_bus;      // [B, 18] float32, BEVFormer layout (see CanBusVector)
+  torch::Tensor can_bus;      // [B, 18] float32, CanBusVector's layout (can_bus_layout converts)
   torch::Tensor cur_to_prev;  // [B, 4, 4] float32: current ego frame -> previous ego frame
   torch::Tensor prev_bev;     // [B, bev_h * bev_w, embed_dims]; ignored where !has_prev
   torch::Tensor has_prev;     // [B] bool: previous BEV map present for this sample
@@ -55,7 +56,8 @@ struct BatchOutput {
   std::vector<Detections> detections;  // one per sample
   torch::Tensor bev;                   // [B, bev_h * bev_w, embed_dims]: next frame's prev_bev
   torch::Tensor cls_logits;            // [decoder_layers, B, num_queries, num_classes]
-  torch::Tensor box_codes;             // [decoder_layers, B, num_queries, 10], cx/cy/cz in metres
+  torch::Tensor box_codes;             // [decoder_layers, B, num_queries, 10], cx/cy/cz in metres,
+                                       // in the grid's frame (config.bev_frame)
   torch::Tensor query_features;        // [B, num_queries, embed_dims]: last decoder layer output
   // End-to-end heads (undefined when the config has neither): the agents both heads read (the
   // top config.motion_agents() queries), the motion head's raw outputs (MotionOutput) and the

@@ -81,6 +81,16 @@ void ModelConfig::Validate() const {
   RequireMultiple("sca_points", sca_points, pillar_points);
   if (dropout < 0.0f || dropout >= 1.0f) Fail("dropout", "must be in [0, 1)", std::to_string(dropout));
 
+  double norm2 = 0.0;
+  for (int i = 0; i < 4; ++i) norm2 += double(lidar_to_ego_rotation[i]) * lidar_to_ego_rotation[i];
+  if (!(std::fabs(norm2 - 1.0) < 1e-4))
+    Fail("lidar_to_ego_rotation", "must be a unit quaternion (w, x, y, z)",
+         "norm^2 " + std::to_string(norm2));
+  for (int i = 0; i < 3; ++i)
+    if (!std::isfinite(lidar_to_ego_translation[i]))
+      Fail("lidar_to_ego_translation[" + std::to_string(i) + "]", "must be finite",
+           std::to_string(lidar_to_ego_translation[i]));
+
   RequirePositive("tsa_heads", tsa_heads);
   RequirePositive("tsa_points", tsa_points);
   RequireMultiple("embed_dims", embed_dims, tsa_heads);
@@ -149,6 +159,8 @@ ModelConfig BevFormerPreset(const std::string& name) {
   c.alignment = PrevBevAlignment::kBevFormer;
   c.query_interaction = QueryInteraction::kSelfAttention;
   c.sca_query_pos = false;
+  c.bev_frame = BevFrame::kLidar;
+  c.can_bus_layout = CanBusLayout::kBevFormer;
   if (name == "bevformer-small") {
     c.image_height = 736;
     c.image_width = 1280;

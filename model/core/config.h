@@ -30,6 +30,17 @@ enum class TemporalModule { kMamba, kSelfAttention };
 // `rotate_center` (nearest-neighbour, as torchvision's rotate) and the temporal self-attention's
 // reference points are shifted by the ego translation (BevFormerAlignment in bev_geometry.h).
 enum class PrevBevAlignment { kRigid, kBevFormer };
+// The frame the BEV grid, its pc_range and the raw box codes are expressed in. kEgo: the ego
+// frame (x forward, y left, z up), MambaBEV's. kLidar: BEVFormer's, the nuScenes LIDAR_TOP frame
+// (x right, y forward, z up) at `lidar_to_ego`, with mmdet3d v0.17's box yaw (-heading - pi/2);
+// the network projects through ego2img * lidar_to_ego and returns detections in the ego frame
+// (model/grid_frame.h), so its inputs and outputs are the ego frame's either way.
+enum class BevFrame { kEgo, kLidar };
+// How the network reads BatchInput::can_bus (always CanBusVector's, the server's). kMambaBev: as
+// it is. kBevFormer: turned into the vector BEVFormer's weights were trained on (BevFormerCanBus
+// in model/grid_frame.h): [0:3] the global translation since the previous frame, [16] the patch
+// angle in [0, 2 pi), [17] the unwrapped change of the patch angle in degrees.
+enum class CanBusLayout { kMambaBev, kBevFormer };
 // How TemporalMamba compresses [aligned previous BEV, current queries] (512 ch) to 256 ch.
 enum class FusionBlock { kConv, kConcat };
 // How decoder object queries interact with each other before cross-attention.
@@ -88,6 +99,13 @@ struct ModelConfig {
   // BEVFormer's layers give it none.
   bool sca_query_pos = true;
   float dropout = 0.1f;
+  BevFrame bev_frame = BevFrame::kEgo;
+  // The LiDAR frame in the ego frame under kLidar (translation in metres, unit quaternion w, x,
+  // y, z). Default: nuScenes' nominal LIDAR_TOP mounting, 0.94 m ahead of the ego origin, 1.84 m
+  // up, turned by -90 degrees about z (x to the right); a vehicle's calibration may replace it.
+  std::array<float, 3> lidar_to_ego_translation = {0.943713f, 0.0f, 1.84023f};
+  std::array<float, 4> lidar_to_ego_rotation = {0.70710678f, 0.0f, 0.0f, -0.70710678f};
+  CanBusLayout can_bus_layout = CanBusLayout::kMambaBev;
 
   // ---- Temporal fusion ---------------------------------------------------------------------
   // Without temporal fusion the encoder layers have no temporal module and ignore the previous

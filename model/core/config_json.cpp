@@ -54,6 +54,10 @@ void VisitFields(Config& c, Visitor& v) {
   v.Field("sca_points", c.sca_points);
   v.Field("sca_query_pos", c.sca_query_pos);
   v.Field("dropout", c.dropout);
+  v.Field("bev_frame", c.bev_frame);
+  v.Field("lidar_to_ego_translation", c.lidar_to_ego_translation);
+  v.Field("lidar_to_ego_rotation", c.lidar_to_ego_rotation);
+  v.Field("can_bus_layout", c.can_bus_layout);
   v.TemporalFusion("temporal_fusion", c.temporal_fusion, c.temporal_module);
   v.Field("alignment", c.alignment);
   v.Field("rotate_center", c.rotate_center);
@@ -95,6 +99,17 @@ const EnumNames<FusionBlock>& NamesOf(FusionBlock) {
 const EnumNames<PrevBevAlignment>& NamesOf(PrevBevAlignment) {
   static const EnumNames<PrevBevAlignment> kNames = {{PrevBevAlignment::kRigid, "rigid"},
                                                      {PrevBevAlignment::kBevFormer, "bevformer"}};
+  return kNames;
+}
+
+const EnumNames<BevFrame>& NamesOf(BevFrame) {
+  static const EnumNames<BevFrame> kNames = {{BevFrame::kEgo, "ego"}, {BevFrame::kLidar, "lidar"}};
+  return kNames;
+}
+
+const EnumNames<CanBusLayout>& NamesOf(CanBusLayout) {
+  static const EnumNames<CanBusLayout> kNames = {{CanBusLayout::kMambaBev, "mambabev"},
+                                                 {CanBusLayout::kBevFormer, "bevformer"}};
   return kNames;
 }
 

@@ -42,6 +42,10 @@ void ExpectSameConfig(const ModelConfig& a, const ModelConfig& b) {
   EXPECT_EQ(a.sca_points, b.sca_points);
   EXPECT_EQ(a.sca_query_pos, b.sca_query_pos);
   EXPECT_EQ(a.dropout, b.dropout);
+  EXPECT_EQ(a.bev_frame, b.bev_frame);
+  EXPECT_EQ(a.lidar_to_ego_translation, b.lidar_to_ego_translation);
+  EXPECT_EQ(a.lidar_to_ego_rotation, b.lidar_to_ego_rotation);
+  EXPECT_EQ(a.can_bus_layout, b.can_bus_layout);
   EXPECT_EQ(a.temporal_fusion, b.temporal_fusion);
   if (a.temporal_fusion) {
     EXPECT_EQ(a.temporal_module, b.temporal_module);
@@ -104,6 +108,10 @@ ModelConfig EveryFieldChanged() {
   c.sca_points = 6;
   c.sca_query_pos = false;
   c.dropout = 0.2f;
+  c.bev_frame = BevFrame::kLidar;
+  c.lidar_to_ego_translation = {1.5f, -0.25f, 2.0f};
+  c.lidar_to_ego_rotation = {0.6f, 0.0f, 0.0f, 0.8f};
+  c.can_bus_layout = CanBusLayout::kBevFormer;
   c.temporal_fusion = true;  // the default; "none" is read and written in TemporalFusionSpellings
   c.temporal_module = TemporalModule::kSelfAttention;
   c.alignment = PrevBevAlignment::kBevFormer;
@@ -175,7 +183,8 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
       "name", "num_cameras", "image_height", "image_width", "content_height", "content_width",
       "image_mean", "image_std", "image_bgr", "backbone_depth", "backbone_out_stages",
       "fpn_levels", "embed_dims", "ffn_dims", "bev_h", "bev_w", "pc_range", "encoder_layers",
-      "pillar_points", "sca_heads", "sca_points", "sca_query_pos", "dropout", "temporal_fusion",
+      "pillar_points", "sca_heads", "sca_points", "sca_query_pos", "dropout", "bev_frame",
+      "lidar_to_ego_translation", "lidar_to_ego_rotation", "can_bus_layout", "temporal_fusion",
       "alignment", "rotate_center", "tsa_heads", "tsa_points", "fusion",
       "fusion_window", "scan_directions", "temporal_mamba_dim", "temporal_dropout", "mamba",
       "decoder_layers", "num_queries", "num_classes", "query_interaction", "decoder_heads",
@@ -191,6 +200,9 @@ TEST(ConfigJsonTest, WritesEveryFieldInOrder) {
   EXPECT_EQ(j.at("temporal_fusion").get<std::string>(), "tsa");
   EXPECT_EQ(j.at("alignment").get<std::string>(), "bevformer");
   EXPECT_EQ(j.at("rotate_center").dump(), "[20.5,12.0]");
+  EXPECT_EQ(j.at("bev_frame").get<std::string>(), "lidar");
+  EXPECT_EQ(j.at("can_bus_layout").get<std::string>(), "bevformer");
+  EXPECT_EQ(j.at("lidar_to_ego_rotation").dump(), "[0.6,0.0,0.0,0.8]");
   EXPECT_EQ(j.at("dropout").dump(), "0.2");  // shortest form of 0.2f
   EXPECT_EQ(j.at("image_mean").dump(), "[1.5,2.25,0.1]");
   EXPECT_EQ(j.at("pc_range").dump(), "[-40.5,-30.25,-4.0,40.5,30.25,2.0]");  // floats stay floats

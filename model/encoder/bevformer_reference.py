@@ -258,11 +258,13 @@ def encoder_layer(w, query, bev_pos, prev_bev, ref_2d, feats, shapes, reference_
 # ---- Fixture ---------------------------------------------------------------------------------
 
 def write_safetensors(path, tensors):
-    """Minimal safetensors writer (F32 and I64 only): header keys sorted, data in the same order."""
+    """Minimal safetensors writer (F32, F64 and I64 only): header keys sorted, data in the same
+    order."""
     header, blobs, offset = {}, [], 0
     for name in sorted(tensors):
         t = tensors[name].detach().contiguous()
-        dtype, np_dtype = {torch.float32: ("F32", "<f4"), torch.int64: ("I64", "<i8")}[t.dtype]
+        dtype, np_dtype = {torch.float32: ("F32", "<f4"), torch.float64: ("F64", "<f8"),
+                           torch.int64: ("I64", "<i8")}[t.dtype]
         blob = t.numpy().astype(np_dtype).tobytes()
         header[name] = {"dtype": dtype, "shape": list(t.shape),
                         "data_offsets": [offset, offset + len(blob)]}
@@ -523,21 +525,23 @@ def nms_free_decode(cls_scores, bbox_preds, cfg):
     return boxes[mask], scores[mask], labels[mask], queries[mask]
 
 
-def network_forward(w, features, lidar2img, img_hw, can_bus, cfg, prev_bev=None, motion=None):
-    """One frame. features [N, C, h, w]; can_bus [18] (BEVFormer's); prev_bev [1, HW, C] or None;
-    motion (dx, dy, ego_angle_rad, dyaw_deg) from can_bus_motion. Returns (bev [1, HW, C], boxes,
-    scores, labels, queries)."""
+def network_forward(w, features, lidar2img, img_hw, can_bus, cfg, prev_bev=None):
+    """One frame. features [N, C, h, w]; can_bus [18] float64, BEVFormer's after forward_test's
+    prev-delta step (bevformer_can_bus); prev_bev [1, HW, C] or None. As get_bev_features, the
+    shift and the rotation come from can_bus in float64 and the MLP reads it in float32. Returns
+    (bev [1, HW, C], boxes in the LiDAR frame, scores, labels, queries)."""
     bev_h, bev_w, c = cfg["bev_h"], cfg["bev_w"], cfg["embed_dims"]
     tr = "pts_bbox_head.transformer."
     bev_queries = w["pts_bbox_head.bev_embedding.weight"].unsqueeze(1)  # [HW, 1, C]
     bev_pos = learned_positional_encoding(w, bev_h, bev_w).flatten(2).permute(2, 0, 1)
-    dx, dy, ego_angle, dyaw = motion if motion is not None else (0.0, 0.0, can_bus[-2].item(), 0.0)
-    shift = bev_shift(dx, dy, ego_angle, bev_h, bev_w, cfg["pc_range"])
+    shift = bev_shift(can_bus[0].item(), can_bus[1].item(), can_bus[-2].item(), bev_h, bev_w,
+                      cfg["pc_range"])
     if prev_bev is not None:
-        prev = rotate_prev_bev(prev_bev.permute(1, 0, 2), dyaw, bev_h, bev_w, cfg["rotate_center"])
+        prev = rotate_prev_bev(prev_bev.permute(1, 0, 2), can_bus[-1].item(), bev_h, bev_w,
+                               cfg["rotate_center"])
     else:
         prev = None
-    bev_queries = bev_queries + can_bus_mlp(w, can_bus.view(1, 18))[None, :, :]
+    bev_queries = bev_queries + can_bus_mlp(w, can_bus.float().view(1, 18))[None, :, :]
     h, wd = features.shape[-2:]
     feat = features.view(1, cfg["cams"], c, h, wd).flatten(3).permute(1, 0, 3, 2)
     feat = feat + w[tr + "cams_embeds"][:, None, None, :]
@@ -596,36 +600,170 @@ def random_network_weights(cfg, generator):
     return w
 
 
+# nuScenes' nominal LIDAR_TOP mounting (ModelConfig's default lidar_to_ego): 0.94 m ahead of the
+# ego origin, 1.84 m up, turned by -90 degrees about z (LiDAR x to the ego's right).
+LIDAR2EGO_TRANSLATION = (0.943713, 0.0, 1.84023)
+LIDAR2EGO_ROTATION = (math.cos(-math.pi / 4), 0.0, 0.0, math.sin(-math.pi / 4))  # w, x, y, z
+# Ego poses (x, y, z, yaw rad) in the global frame for the network's two frames: a left turn of
+# 13.75 degrees across yaw 0 while moving 2.1 m and climbing 4 cm.
+EGO_POSES = ((412.25, 1180.5, 0.61, -0.05), (414.0, 1181.75, 0.65, 0.19))
+
+
+def quaternion_matrix(q):
+    """pyquaternion's rotation_matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_quaternion(r):
+    """The unit quaternion (w, x, y, z, w >= 0) of a rotation matrix."""
+    t = np.trace(r)
+    if t > 0:
+        s = 2 * np.sqrt(1 + t)
+        q = [s / 4, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2 * np.sqrt(1 + r[i, i] - r[j, j] - r[k, k])
+        q = [0.0] * 4
+        q[0] = (r[k, j] - r[j, k]) / s
+        q[1 + i] = s / 4
+        q[1 + j] = (r[j, i] + r[i, j]) / s
+        q[1 + k] = (r[k, i] + r[i, k]) / s
+    q = np.array(q)
+    return q if q[0] >= 0 else -q
+
+
+def rigid(rotation, translation):
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    m[:3, 3] = translation
+    return m
+
+
+def lidar2ego_matrix():
+    return rigid(quaternion_matrix(LIDAR2EGO_ROTATION), LIDAR2EGO_TRANSLATION)
+
+
+def yaw_quaternion(yaw):
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def ego_rig(cams, img_h, img_w):
+    """The cameras as a server's client sends them: cam_to_ego [cams, 7] (translation, then the
+    quaternion w, x, y, z) and intrinsics [cams, 3, 3]. Their optical centres sit 1.5 m above the
+    LiDAR, yawed 360/cams apart from 0.1 rad off the LiDAR's x axis, looking out horizontally
+    (camera z forward, x right, y down): the odd yaw offset and focal length keep the image
+    borders off the BEV cells' exact diagonals, where a rounding would decide whether a pillar
+    is seen."""
+    poses, intrinsics = [], []
+    for i in range(cams):
+        yaw = 0.1 + 2 * np.pi * i / cams
+        forward = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        cam2lidar = rigid(np.stack([right, down, forward], 1), [0.0, 0.0, 1.5])
+        cam2ego = lidar2ego_matrix() @ cam2lidar
+        poses.append(np.concatenate([cam2ego[:3, 3], matrix_quaternion(cam2ego[:3, :3])]))
+        f = 0.43 * img_w
+        intrinsics.append(np.array([[f, 0, img_w / 2.0], [0, f, img_h / 2.0], [0, 0, 1]]))
+    return np.stack(poses), np.stack(intrinsics)
+
+
+def bevformer_lidar2img(cam_to_ego, intrinsics):
+    """lidar2img [1, cams, 4, 4] as BEVFormer's NuScenesDataset.get_data_info builds it from the
+    info file's sensor2lidar (nuScenes' converter: camera -> ego -> LiDAR at one ego pose) and
+    cam_intrinsic."""
+    lidar2ego = lidar2ego_matrix()
+    mats = []
+    for pose, intrinsic in zip(cam_to_ego, intrinsics):
+        sensor2lidar = np.linalg.inv(lidar2ego) @ rigid(quaternion_matrix(pose[3:]), pose[:3])
+        lidar2cam_r = np.linalg.inv(sensor2lidar[:3, :3])
+        lidar2cam_t = sensor2lidar[:3, 3] @ lidar2cam_r.T
+        lidar2cam_rt = np.eye(4)
+        lidar2cam_rt[:3, :3] = lidar2cam_r.T
+        lidar2cam_rt[3, :3] = -lidar2cam_t
+        viewpad = np.eye(4)
+        viewpad[:3, :3] = intrinsic
+        mats.append(viewpad @ lidar2cam_rt.T)
+    return torch.tensor(np.stack(mats)[None], dtype=torch.float32)
+
+
+def bevformer_can_bus(signals, pose, prev_pose):
+    """can_bus [18] float64 as BEVFormer's get_data_info fills it (ego2global translation in
+    [0:3], its rotation in [3:7], the pose message's accel, rotation_rate and vel in [7:16], the
+    patch angle in radians in [-2] and degrees in [-1]) and then BEVFormer.forward_test's
+    prev-delta step: with a previous frame, [0:3] and [-1] minus the previous frame's; without
+    one, zeros."""
+    def filled(p):
+        can = np.zeros(18)
+        can[:3] = p[:3]
+        can[3:7] = yaw_quaternion(p[3])
+        can[7:16] = signals
+        patch_angle = p[3] / np.pi * 180  # quaternion_yaw of a rotation about z
+        if patch_angle < 0:
+            patch_angle += 360
+        can[-2] = patch_angle / 180 * np.pi
+        can[-1] = patch_angle
+        return can
+    can = filled(pose)
+    if prev_pose is None:
+        can[:3] = 0
+        can[-1] = 0
+    else:
+        prev = filled(prev_pose)
+        can[:3] -= prev[:3]
+        can[-1] -= prev[-1]
+    return torch.from_numpy(can)
+
+
+def boxes_to_ego(boxes):
+    """[K, 9] LiDAR-frame boxes -> the ego frame, as a nuScenes evaluation of BEVFormer's output
+    does it: mmdet3d's output_to_nusc_box (heading -yaw - pi/2, about z; velocity (vx, vy, 0)),
+    then NuScenesBox.rotate(lidar2ego_rotation) and translate(lidar2ego_translation). Returns
+    (x, y, z, w, l, h, yaw, vx, vy) with yaw nuScenes' quaternion_yaw of the box."""
+    b = boxes.double().numpy()
+    r = quaternion_matrix(LIDAR2EGO_ROTATION)
+    out = np.zeros_like(b)
+    for i, box in enumerate(b):
+        heading = -box[6] - np.pi / 2
+        orientation = r @ quaternion_matrix(yaw_quaternion(heading))
+        out[i, :3] = r @ box[:3] + np.array(LIDAR2EGO_TRANSLATION)
+        out[i, 3:6] = box[3:6]
+        out[i, 6] = np.arctan2(orientation[1, 0], orientation[0, 0])
+        out[i, 7:9] = (r @ np.array([box[7], box[8], 0.0]))[:2]
+    return torch.from_numpy(out).float()
+
+
 def write_network_fixture(out_dir, img_h, img_w):
     cfg = dict(TINY)
     g = torch.Generator().manual_seed(2024)
     w = random_network_weights(cfg, g)
     images = torch.randn(cfg["cams"], 3, img_h, img_w, generator=g)
-    lidar2img = camera_rig(cfg["cams"], img_h, img_w)
+    cam_to_ego, intrinsics = ego_rig(cfg["cams"], img_h, img_w)
+    lidar2img = bevformer_lidar2img(cam_to_ego, intrinsics)
     features = image_features(w, images)
-    can_bus = torch.randn(18, generator=g, dtype=torch.float64)
-    dx, dy, ego_angle, dyaw = can_bus_motion(PREV_POSE, TURN_POSE)
-    first = can_bus.clone()  # BEVFormer's first frame of a scene: no motion
-    first[:3] = 0
-    first[-2] = can_bus_motion(PREV_POSE, PREV_POSE)[2]
-    first[-1] = 0
-    second = can_bus.clone()
-    second[0], second[1], second[2], second[-2], second[-1] = dx, dy, 0.0, ego_angle, dyaw
+    signals = torch.randn(18, generator=g, dtype=torch.float64)[7:16].numpy()
+    first = bevformer_can_bus(signals, EGO_POSES[0], None)  # the first frame of a scene
+    second = bevformer_can_bus(signals, EGO_POSES[1], EGO_POSES[0])
     img_hw = (img_h, img_w)
     bev1, boxes1, scores1, labels1, queries1 = network_forward(w, features, lidar2img, img_hw,
-                                                               first.float(), cfg)
+                                                               first, cfg)
     bev2, boxes2, scores2, labels2, queries2 = network_forward(
-        w, features, lidar2img, img_hw, second.float(), cfg, prev_bev=bev1,
-        motion=(dx, dy, ego_angle, dyaw))
+        w, features, lidar2img, img_hw, second, cfg, prev_bev=bev1)
     out = {f"weights.{k}": v for k, v in w.items()}
-    out.update({"input.images": images, "input.lidar2img": lidar2img[0],
-                "input.can_bus_first": first.float(), "input.can_bus_turn": second.float(),
-                "input.prev_pose": torch.tensor(PREV_POSE, dtype=torch.float32),
-                "input.cur_pose": torch.tensor(TURN_POSE, dtype=torch.float32),
-                "first.bev": bev1[0], "first.boxes": boxes1, "first.scores": scores1,
+    out.update({"input.images": images,
+                "input.cam_to_ego": torch.from_numpy(cam_to_ego).float(),
+                "input.intrinsics": torch.from_numpy(intrinsics).float(),
+                "input.can_signals": torch.from_numpy(signals).float(),
+                "input.ego_poses": torch.tensor(EGO_POSES, dtype=torch.float64),
+                "input.lidar_to_ego": torch.tensor(LIDAR2EGO_TRANSLATION + LIDAR2EGO_ROTATION),
+                "first.bev": bev1[0], "first.boxes": boxes_to_ego(boxes1), "first.scores": scores1,
                 "first.labels": labels1, "first.queries": queries1, "turn.bev": bev2[0],
-                "turn.boxes": boxes2, "turn.scores": scores2, "turn.labels": labels2,
-                "turn.queries": queries2})
+                "turn.boxes": boxes_to_ego(boxes2), "turn.scores": scores2,
+                "turn.labels": labels2, "turn.queries": queries2})
     os.makedirs(out_dir, exist_ok=True)
     write_safetensors(os.path.join(out_dir, "bevformer_network.safetensors"), out)
 

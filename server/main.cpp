@@ -47,8 +47,9 @@ ABSL_FLAG(std::string, model, "",
           "trained model directory (config.json, model.safetensors); without --model, --preset, "
           "--config and --weights: the built-in trained model");
 ABSL_FLAG(std::string, preset, "",
-          "model preset: tiny, base, small, or one with -e2e (ignored with --config; default "
-          "small when --config is not given but --weights is)");
+          "model preset: tiny, base, small, one of those with -e2e, or bevformer-tiny, "
+          "bevformer-small, bevformer-base (ignored with --config; default small when --config "
+          "is not given but --weights is)");
 ABSL_FLAG(std::string, config, "", "model config JSON file (overrides --preset)");
 ABSL_FLAG(std::string, weights, "", "safetensors weights; empty: seeded random weights");
 ABSL_FLAG(uint64_t, seed, 0, "seed of the random weights when --weights is empty");

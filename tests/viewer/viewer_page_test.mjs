@@ -2,11 +2,12 @@
 // driven by playwright-core, loads http://<viewer>/?token=... while mambabev-client streams a
 // synthetic scene in real time. Asserts the session list (the session appears, then goes when it
 // ends), that the canvas changes from frame to frame, and that a detection of the last frame is
-// drawn in its class colour at the pixel its gRPC position maps to. With
+// drawn in its class colour at the pixel its gRPC position maps to; the front camera's JPEG shown
+// and follow-ego offered (the session's transforms are advertised). With
 // MAMBABEV_VIEWER_SCREENSHOT=FILE it saves a screenshot of the page there (docs/viewer.png).
 // Usage (CTest, tests/CMakeLists.txt): node viewer_page_test.mjs
 import assert from "node:assert/strict";
-import { writeFileSync } from "node:fs";
+import { readFileSync, writeFileSync } from "node:fs";
 import path from "node:path";
 
 import {
@@ -31,7 +32,8 @@ const server = await startServer([`--auth_tokens_file=${tokensFile(dir, { "tok-p
 const sent = new Map();
 const ws = new WebSocket(`ws://${server.viewer}/?token=tok-page`, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
 const observer = new FoxgloveClient({ ws });
-observer.on("advertise", (channels) => channels.forEach((c) => observer.subscribe(c.id)));
+observer.on("advertise", (channels) => channels.filter((c) => c.schemaName === "foxglove.SceneUpdate")
+                                                .forEach((c) => observer.subscribe(c.id)));
 observer.on("message", ({ data }) => {
   const update = JSON.parse(new TextDecoder().decode(data));
   sent.set(update.entities.at(-1).metadata.find((m) => m.key === "frame_index").value, update);
@@ -69,6 +71,17 @@ const secondPicture = await page.evaluate(() => document.getElementById("bev").t
 assert.notEqual(secondPicture, firstPicture);
 console.log(`the canvas changed between frames ${firstFrame} and ${await frameShown()}: ok`);
 
+// ---- the front camera's image, decoded by the browser from the bytes as sent; follow-ego offered
+await page.waitForFunction(() => document.getElementById("camera").naturalWidth > 0);
+const sceneJson = JSON.parse(readFileSync(path.join(scene, "scene.json"), "utf8"));
+const front = sceneJson.frames[0].cameras.find((c) => c.name === "CAM_FRONT");
+assert.deepEqual(await page.evaluate(() => {
+  const camera = document.getElementById("camera");
+  return [camera.naturalWidth, camera.naturalHeight];
+}), [front.width, front.height]);
+assert.equal(await page.locator("#follow").isEnabled(), true);
+console.log("the front camera shown, follow-ego offered: ok");
+
 // ---- the last frame: a detection drawn in its class colour where its position maps to
 const results = await streamed;
 assert.equal(results.length, kFrames);
@@ -101,6 +114,14 @@ console.log(`detection ${chosen} of frame ${last.frame_index} drawn at pixel (${
 if (process.env.MAMBABEV_VIEWER_SCREENSHOT) {
   await page.screenshot({ path: process.env.MAMBABEV_VIEWER_SCREENSHOT });
 }
+
+// ---- follow-ego off: the same last frame turned to the world's axes (the ego's yaw is not 0)
+const following = await page.evaluate(() => document.getElementById("bev").toDataURL());
+await page.uncheck("#follow");
+assert.notEqual(await page.evaluate(() => document.getElementById("bev").toDataURL()), following);
+await page.check("#follow");
+assert.equal(await page.evaluate(() => document.getElementById("bev").toDataURL()), following);
+console.log("follow-ego off turns the view to the world frame: ok");
 
 // ---- the session ends: gone from the list
 endSession(server, "page-drive", tokenFile);

@@ -375,6 +375,45 @@ TEST_F(FoxgloveViewerTest, NoImageIsCopiedOrSentWhileNobodySubscribesToItsCamera
   EXPECT_EQ(viewer_->image_bytes_copied(), 0);
 }
 
+TEST_F(FoxgloveViewerTest, AdmittedFramesPastThePendingLimitAreSkippedAndCountedNeverLost) {
+  ViewerOptions options;
+  options.max_pending_frames = 1;
+  options.max_queued_messages = 4096;  // the viewer's queue skips nothing here
+  StartViewer(options);
+  Client client;
+  Join(client);
+  viewer_->PublishAdmitted(MakeFrame("", "s1", 1'000'000));
+  client.ReadText();  // the scene channel
+  std::map<std::string, uint32_t> channels = ChannelsOf(client.ReadText());
+  Subscribe(client, 1, channels["/sessions/s1/tf"]);
+  Subscribe(client, 2, channels["/sessions/s1/CAM_FRONT/image"]);
+  Sync(client);
+  constexpr int kFrames = 200;
+  for (int i = 1; i <= kFrames; ++i) viewer_->PublishAdmitted(MakeFrame("", "s1", 1'000'000 + i));
+  viewer_->EndSession("", "s1");
+  // Each frame handed over arrives whole (four transforms, then its image), in order.
+  int received = 0;
+  int64_t image_bytes = 0;
+  uint64_t last_time = 0;
+  json text;
+  while (std::optional<MessageData> data = client.ReadAny(&text)) {
+    EXPECT_GT(data->receive_time_ns, last_time);
+    for (int transform = 1; transform < 4; ++transform) {
+      EXPECT_EQ(client.ReadData().receive_time_ns, data->receive_time_ns);
+    }
+    const MessageData image = client.ReadData();
+    EXPECT_EQ(image.subscription, 2u);
+    EXPECT_EQ(image.receive_time_ns, data->receive_time_ns);
+    image_bytes += static_cast<int64_t>(
+        ImageBytes("CAM_FRONT", static_cast<int64_t>(data->receive_time_ns / 1000)).size());
+    last_time = data->receive_time_ns;
+    ++received;
+  }
+  EXPECT_EQ(text["op"], "unadvertise");
+  EXPECT_EQ(received + viewer_->skipped_messages(), kFrames);
+  EXPECT_EQ(viewer_->image_bytes_copied(), image_bytes);  // a skipped frame copies nothing
+}
+
 TEST_F(FoxgloveViewerTest, AViewerSeesOnlyItsTenantsTransformAndCameraChannels) {
   ViewerOptions options;
   options.auth_tokens_file = TokensFile();

@@ -103,6 +103,9 @@ ABSL_FLAG(std::string, viewer_listen, "",
           "live viewer address, HOST:PORT: the Foxglove WebSocket protocol and the viewer page at / "
           "(docs/viewer.md; empty: no viewer)");
 ABSL_FLAG(int, max_viewers, 16, "with --viewer_listen: connected viewers at most (more: HTTP 503)");
+ABSL_FLAG(int64_t, viewer_queue_bytes, int64_t{16} << 20,
+          "with --viewer_listen: message bytes queued for one viewer; a message that would pass it "
+          "is skipped for that viewer");
 ABSL_FLAG(int, viewer_queue_messages, 16,
           "with --viewer_listen: messages queued for one viewer; a result finding them full is "
           "skipped for that viewer");
@@ -258,7 +261,8 @@ void LogServing(const ServerOptions& o, const MambaBevServer& server, int opencv
        {"memory_state_bytes", bound.session_state_bytes},
        {"memory_frame_bytes", bound.frame_bytes},
        {"memory_transport_bytes", bound.transport_bytes},
-       {"memory_result_bytes", bound.result_bytes}});
+       {"memory_result_bytes", bound.result_bytes},
+       {"memory_viewer_bytes", bound.viewer_bytes}});
   if (capacity < o.sessions.max_sessions) {
     Log(LogLevel::kWarn, "session_capacity_limited",
         {{"session_capacity", capacity},
@@ -399,16 +403,27 @@ absl::Status LoadOrStop(MambaBevServer& server, const ModelLoaderOptions& loader
   return result.get();
 }
 
-// --viewer_listen: the live viewer (with --auth_tokens_file's tokens), its metrics in `registry`;
-// null when the flag is empty.
-absl::StatusOr<std::unique_ptr<FoxgloveViewer>> StartViewer(prometheus::Registry* registry) {
+// --viewer_listen and its limits (with --auth_tokens_file's tokens); none when the flag is empty.
+std::optional<ViewerOptions> ViewerOptionsFromFlags() {
   ViewerOptions options;
   options.listen_address = absl::GetFlag(FLAGS_viewer_listen);
-  if (options.listen_address.empty()) return nullptr;
+  if (options.listen_address.empty()) return std::nullopt;
   options.max_viewers = absl::GetFlag(FLAGS_max_viewers);
   options.max_queued_messages = absl::GetFlag(FLAGS_viewer_queue_messages);
+  options.max_queued_bytes = absl::GetFlag(FLAGS_viewer_queue_bytes);
   options.auth_tokens_file = absl::GetFlag(FLAGS_auth_tokens_file);
-  return FoxgloveViewer::Start(options, registry);
+  return options;
+}
+
+// The live viewer of `options`, its metrics in `registry`; null without options. Its memory goes
+// into `server`'s bound.
+absl::StatusOr<std::unique_ptr<FoxgloveViewer>> StartViewer(
+    const std::optional<ViewerOptions>& options, prometheus::Registry* registry,
+    ServerOptions* server) {
+  if (!options.has_value()) return nullptr;
+  server->viewer_message_bytes = ViewerMessageBytesBound(*options);
+  server->viewer_pending_results = options->max_pending_results;
+  return FoxgloveViewer::Start(*options, registry);
 }
 
 // A part that could not start (`component`: grpc, metrics, viewer); returns the exit code.
@@ -479,7 +494,8 @@ int Run() {
     Log(LogLevel::kInfo, "metrics_listening",
         {{"port", metrics_endpoint->port()}, {"path", "/metrics"}});
   }
-  absl::StatusOr<std::unique_ptr<FoxgloveViewer>> viewer = StartViewer(metrics.registry().get());
+  absl::StatusOr<std::unique_ptr<FoxgloveViewer>> viewer =
+      StartViewer(ViewerOptionsFromFlags(), metrics.registry().get(), &*options);
   if (!viewer.ok()) return StartFailed("viewer", viewer.status());
   std::optional<ViewerObserver> viewer_observer;
   if (*viewer != nullptr) {

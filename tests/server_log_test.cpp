@@ -90,6 +90,21 @@ TEST(ServerLogTest, TheStartUpSummaryStatesTheSessionCapacityTheFlagsImplyAndWhi
   EXPECT_EQ(LogField(drain_end[0], "frames_unstarted"), "0");
 }
 
+// The live viewer's queues count in the memory bound: every viewer's --viewer_queue_bytes, the
+// pending frames' 32 MiB and 64 pending results (the small preset's 100 detections of 512 bytes).
+TEST(ServerLogTest, TheViewersQueuesAreInTheMemoryBound) {
+  const std::string without = ServeThenStop({}, [](int) {});
+  const std::string with = ServeThenStop(
+      {"--viewer_listen=127.0.0.1:0", "--max_viewers=3", "--viewer_queue_bytes=1000000"}, [](int) {});
+  const std::vector<std::string> off = LogLinesOf(without, "serving");
+  const std::vector<std::string> on = LogLinesOf(with, "serving");
+  ASSERT_EQ(off.size(), 1u) << without;
+  ASSERT_EQ(on.size(), 1u) << with;
+  EXPECT_EQ(LogField(off[0], "memory_viewer_bytes"), "0");
+  EXPECT_EQ(LogField(on[0], "memory_viewer_bytes"),
+            std::to_string(3 * 1'000'000 + (int64_t{32} << 20) + 64 * 100 * 512));
+}
+
 TEST(ServerLogTest, WithJsonEveryLineIsAnObjectWithTimeLevelAndEventInOrder) {
   const std::string log = ServeThenStop({"--log_format=json"}, [](int port) {
     std::unique_ptr<client::MambaBevClient> client = testing::ConnectTo(port);

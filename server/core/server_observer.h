@@ -86,8 +86,10 @@ struct MemoryBound {
   int64_t frame_bytes = 0;          // max_frame_bytes_held, frames being converted, decoded images
   int64_t transport_bytes = 0;      // gRPC's resource quota: received, unparsed data
   int64_t result_bytes = 0;         // results waiting to be written, every stream at its limit
+  int64_t viewer_bytes = 0;         // the live viewer's queued and pending messages and results
   int64_t total_bytes() const {
-    return base_bytes + session_state_bytes + frame_bytes + transport_bytes + result_bytes;
+    return base_bytes + session_state_bytes + frame_bytes + transport_bytes + result_bytes +
+           viewer_bytes;
   }
 };
 

@@ -256,9 +256,11 @@ MemoryBound MambaBevServer::ComputeMemoryBound(const ModelConfig& config,
   // Every stream at its in-flight limit with results of every detection.
   const int64_t per_detection = config.motion_head ? kMaxResultBytesPerForecastDetection
                                                    : kMaxResultBytesPerDetection;
+  const int64_t per_result = config.max_detections * per_detection;
   bound.result_bytes = int64_t{options_.service.max_concurrent_streams} *
-                       options_.service.max_frames_in_flight_per_stream * config.max_detections *
-                       per_detection;
+                       options_.service.max_frames_in_flight_per_stream * per_result;
+  bound.viewer_bytes =
+      options_.viewer_message_bytes + int64_t{options_.viewer_pending_results} * per_result;
   return bound;
 }
 

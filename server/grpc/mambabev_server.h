@@ -80,6 +80,10 @@ struct ServerOptions {
   // first client frame does not pay for allocation and the memory bound's base includes the
   // forward pass's working memory (docs/operations.md, "Memory bound").
   bool warmup = false;
+  // The live viewer's share of the memory bound (server/viewer: ViewerMessageBytesBound, and its
+  // max_pending_results results, each bounded as a written result is). 0 / 0: no viewer.
+  int64_t viewer_message_bytes = 0;
+  int viewer_pending_results = 0;
   // After the drain, how long open streams may take to write their last results and status
   // before grpc::Server::Shutdown cancels them, milliseconds. Must be positive.
   int64_t result_flush_ms = 2000;

@@ -252,7 +252,8 @@ void PrometheusMetrics::OnMemoryBound(const MemoryBound& bound) {
   const std::pair<const char*, int64_t> parts[] = {
       {"base", bound.base_bytes},           {"session_state", bound.session_state_bytes},
       {"frames", bound.frame_bytes},        {"transport", bound.transport_bytes},
-      {"results", bound.result_bytes},      {"total", bound.total_bytes()}};
+      {"results", bound.result_bytes},      {"viewer", bound.viewer_bytes},
+      {"total", bound.total_bytes()}};
   for (const auto& [part, bytes] : parts) {
     memory_bound_.Add({{"part", part}}).Set(static_cast<double>(bytes));
   }

@@ -197,6 +197,7 @@ class FoxgloveViewer::Impl {
   void CountSkipped() { skipped_viewer_queue_.Increment(); }
   void CountSlowDisconnect() { slow_disconnects_.Increment(); }
   size_t max_queued_messages() const { return options_.max_queued_messages; }
+  int64_t max_queued_bytes() const { return options_.max_queued_bytes; }
   const std::string& server_name() const { return options_.server_name; }
 
  private:
@@ -281,6 +282,7 @@ class FoxgloveViewer::Impl {
   std::atomic<int> viewer_count_{0};
   std::atomic<int> pending_results_{0};
   std::atomic<int> pending_frames_{0};
+  std::atomic<int64_t> pending_frame_bytes_{0};  // camera bytes the pending frames hold
   // Sessions whose tf and camera channels exist or are being created (by a frame handed over),
   // with what the viewers subscribe to of them. Written by the io thread, and by PublishAdmitted
   // for a session's first frame.
@@ -343,6 +345,9 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
                 const std::shared_ptr<const std::string>& payload) {
     if (closed_) return true;
     if (queue_.size() >= viewer_->max_queued_messages()) return false;
+    const int64_t bytes = static_cast<int64_t>(payload->size());
+    if (queued_bytes_ + bytes > viewer_->max_queued_bytes()) return false;
+    queued_bytes_ += bytes;
     Outgoing out{true, {}, payload};
     out.header[0] = static_cast<char>(kMessageDataOpcode);
     for (int i = 0; i < 4; ++i) out.header[1 + i] = static_cast<char>(subscription_id >> (8 * i));
@@ -390,6 +395,9 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
     auto done = [self = shared_from_this()](beast::error_code ec, size_t) {
       self->writing_ = false;
       if (ec) return self->Close();
+      if (self->queue_.front().binary) {
+        self->queued_bytes_ -= static_cast<int64_t>(self->queue_.front().payload->size());
+      }
       self->queue_.pop_front();
       self->Write();
     };
@@ -410,6 +418,7 @@ class ViewerSession : public std::enable_shared_from_this<ViewerSession> {
   Request upgrade_;
   beast::flat_buffer read_buffer_;
   std::deque<Outgoing> queue_;  // front: being written while writing_
+  int64_t queued_bytes_ = 0;     // payload bytes of the message data frames in queue_
   bool writing_ = false;
   bool joined_ = false;
   bool closed_ = false;
@@ -572,8 +581,19 @@ void FoxgloveViewer::Impl::PublishAdmitted(const FrameRequest& frame) {
     if (!found->second.any() && !describes) return;
     wanted = found->second;
   }
-  if (pending_frames_.fetch_add(1) >= options_.max_pending_frames) {
+  auto copied = [&](const CameraInput& camera) {
+    return CompressedImageFormat(camera.encoding) != nullptr && wanted.cameras.count(camera.name) > 0;
+  };
+  int64_t bytes = 0;
+  for (const CameraInput& camera : frame.cameras) {
+    if (copied(camera)) bytes += static_cast<int64_t>(camera.data.size());
+  }
+  const bool over_count = pending_frames_.fetch_add(1) >= options_.max_pending_frames;
+  const bool over_bytes =
+      pending_frame_bytes_.fetch_add(bytes) + bytes > options_.max_pending_frame_bytes;
+  if (over_count || over_bytes) {
     pending_frames_.fetch_sub(1);
+    pending_frame_bytes_.fetch_sub(bytes);
     skipped_pending_.Increment();
     if (describes) {  // the next frame describes the session
       std::lock_guard<std::mutex> lock(interest_mu_);
@@ -591,13 +611,14 @@ void FoxgloveViewer::Impl::PublishAdmitted(const FrameRequest& frame) {
     out.name = camera.name;
     out.format = CompressedImageFormat(camera.encoding);
     out.cam_to_ego = camera.cam_to_ego;
-    if (out.format != nullptr && wanted.cameras.count(camera.name) > 0) {
+    if (copied(camera)) {
       out.data = camera.data;
       image_bytes_.Increment(static_cast<double>(camera.data.size()));
     }
   }
-  asio::post(io_, [this, admitted] {
+  asio::post(io_, [this, admitted, bytes] {
     pending_frames_.fetch_sub(1);
+    pending_frame_bytes_.fetch_sub(bytes);
     OnAdmitted(*admitted);
   });
 }
@@ -963,10 +984,11 @@ FoxgloveViewer::~FoxgloveViewer() { Stop(); }
 absl::StatusOr<std::unique_ptr<FoxgloveViewer>> FoxgloveViewer::Start(
     const ViewerOptions& options, prometheus::Registry* registry) {
   if (options.max_viewers <= 0 || options.max_queued_messages <= 0 ||
-      options.max_pending_results <= 0 || options.max_pending_frames <= 0) {
+      options.max_pending_results <= 0 || options.max_pending_frames <= 0 ||
+      options.max_queued_bytes <= 0 || options.max_pending_frame_bytes <= 0) {
     return absl::InvalidArgumentError(
-        "viewer limits (max_viewers, max_queued_messages, max_pending_results, "
-        "max_pending_frames) must be positive");
+        "viewer limits (max_viewers, max_queued_messages, max_queued_bytes, "
+        "max_pending_results, max_pending_frames, max_pending_frame_bytes) must be positive");
   }
   TenantAuthenticator auth;
   if (!options.auth_tokens_file.empty()) {
@@ -990,6 +1012,15 @@ void FoxgloveViewer::EndSession(const std::string& tenant, const std::string& se
 }
 void FoxgloveViewer::Stop() { impl_->Stop(); }
 int FoxgloveViewer::port() const { return impl_->port(); }
+int64_t ViewerMessageBytesBound(const ViewerOptions& options) {
+  return int64_t{options.max_viewers} * options.max_queued_bytes + options.max_pending_frame_bytes;
+}
+
+int64_t ViewerMemoryBound(const ViewerOptions& options, int64_t result_bytes) {
+  return int64_t{options.max_viewers} * options.max_queued_bytes + options.max_pending_frame_bytes +
+         int64_t{options.max_pending_results} * result_bytes;
+}
+
 int64_t FoxgloveViewer::skipped_messages() const { return impl_->skipped_messages(); }
 int64_t FoxgloveViewer::image_bytes_copied() const { return impl_->image_bytes_copied(); }
 int64_t FoxgloveViewer::refused_upgrades(const std::string& reason) const {

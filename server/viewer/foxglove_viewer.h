@@ -60,17 +60,29 @@ struct ViewerOptions {
   // Messages queued for one viewer, not yet written; a result finding the queue full is skipped
   // for that viewer. Must be positive.
   int max_queued_messages = 16;
+  // Bytes of the message data queued for one viewer, not yet written (scene JSON, base64 images);
+  // a message that would pass it is skipped for that viewer (counted), so no message larger than
+  // it is ever sent. Must be positive.
+  int64_t max_queued_bytes = int64_t{16} << 20;
   // Results handed over by Publish and not yet fanned out; beyond, a result is skipped for every
   // viewer. Must be positive.
   int max_pending_results = 64;
   // Admitted frames (poses and the subscribed cameras' bytes) handed over by PublishAdmitted and
   // not yet fanned out; beyond, a frame is skipped for every viewer. Must be positive.
   int max_pending_frames = 8;
+  // Camera bytes those pending frames hold at most; a frame whose subscribed cameras would pass
+  // it is skipped. Must be positive.
+  int64_t max_pending_frame_bytes = int64_t{32} << 20;
   // Tokens file (tenant_auth.h); empty: open.
   std::string auth_tokens_file;
   // serverInfo's name.
   std::string server_name = "mambabev-server";
 };
+
+// The most bytes the viewer holds for messages: every viewer's queued message data and the
+// pending frames' camera bytes. With max_pending_results results (the server bounds each) it is
+// the viewer's term of the server's memory bound (docs/operations.md, "Memory bound").
+int64_t ViewerMessageBytesBound(const ViewerOptions& options);
 
 class FoxgloveViewer {
  public:

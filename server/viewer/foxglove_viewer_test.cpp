@@ -556,6 +556,56 @@ TEST_F(FoxgloveViewerTest, AViewerThatStopsReadingSkipsMessagesAndTheOthersGetEv
   EXPECT_EQ(received + skipped, kFrames);
 }
 
+// The queue's byte limit binds where its message count would not: a viewer that stops reading
+// holds at most max_queued_bytes of messages, and a message larger than the limit is never sent.
+TEST_F(FoxgloveViewerTest, AViewersQueueHoldsAtMostItsBytesAndNoMessageLargerIsSent) {
+  ViewerOptions options;
+  options.max_queued_messages = 1000;
+  options.max_queued_bytes = 600'000;  // about three 200 KB scenes
+  StartViewer(options);
+  Client slow;
+  ASSERT_EQ(slow.Connect(viewer_->port(), "/", "", 4096), 101);
+  ASSERT_EQ(slow.ReadText()["op"], "serverInfo");
+  constexpr int kDetections = 300;
+  viewer_->Publish("", MakeResult("s1", 0, kDetections));
+  const uint32_t channel = slow.ReadText()["channels"][0]["id"];
+  Subscribe(slow, 1, channel);
+  ASSERT_EQ(slow.ReadData().message["entities"].size(), size_t(kDetections + 1));
+  constexpr int kFrames = 60;
+  for (int frame = 1; frame <= kFrames; ++frame) {
+    viewer_->Publish("", MakeResult("s1", frame, kDetections));
+  }
+  viewer_->EndSession("", "s1");
+  int received = 0;
+  json text;
+  while (slow.ReadAny(&text).has_value()) ++received;
+  EXPECT_EQ(text["op"], "unadvertise");
+  const int64_t skipped = viewer_->skipped_messages();
+  EXPECT_EQ(received + skipped, kFrames);
+  // Its socket buffers (4 KB asked) and the queue hold far fewer than 60 messages of ~200 KB.
+  EXPECT_GT(skipped, kFrames / 2);
+
+  viewer_->Publish("", MakeResult("s2", 0, 10));
+  const uint32_t big = slow.ReadText()["channels"][0]["id"];
+  Subscribe(slow, 2, big);
+  ASSERT_EQ(slow.ReadData().message["entities"].size(), size_t(11));
+  // A scene far larger than the limit (4000 detections, ~2.7 MB) is skipped with the queue empty.
+  const int64_t before = viewer_->skipped_messages();
+  viewer_->Publish("", MakeResult("s2", 1, 4000));
+  viewer_->Publish("", MakeResult("s2", 2, 10));
+  const MessageData next = slow.ReadData();
+  EXPECT_EQ(next.message["entities"].size(), size_t(11));  // the large one never came
+  EXPECT_EQ(viewer_->skipped_messages(), before + 1);
+}
+
+TEST(ViewerMessageBytesBoundTest, IsEveryViewersQueueAndThePendingFrames) {
+  ViewerOptions options;
+  options.max_viewers = 3;
+  options.max_queued_bytes = 1000;
+  options.max_pending_frame_bytes = 500;
+  EXPECT_EQ(ViewerMessageBytesBound(options), 3500);
+}
+
 // Whether a GET on a fresh connection is answered at all (false: closed without a response).
 bool Answered(int port) {
   asio::io_context io;

@@ -4,7 +4,9 @@
 # addresses rewritten for loopback, as tests/replica_set.h does), with mambabev-loadgen.
 #   1 session:  direct to replica 0, then through the proxy, alternating, ROUNDS times each.
 #   8 sessions: through the proxy (the hash spreads them), then directly with the same number of
-#               sessions per replica the proxy gave (one loadgen per replica at once).
+#               sessions per replica the proxy gave (one loadgen per replica at once; their
+#               throughput is all results over the longest run's wall time, their latency the
+#               highest of the three percentiles).
 # Prints every loadgen report (JSON), then one {"bench": "proxy_vs_direct", ...} line per case
 # with the medians over the rounds and the ratio proxy / direct (> 1: the proxy costs).
 #   bench/proxy_vs_direct.sh [ROUNDS=3] [FRAMES=40]
@@ -93,7 +95,8 @@ import json, sys
 runs = [json.loads(l) for l in sys.stdin if l.strip()]
 print(json.dumps({"case": "direct_8", "sessions": sum(r["sessions"] for r in runs),
                   "results": sum(r["results"] for r in runs),
-                  "throughput_fps": sum(r["throughput_fps"] for r in runs),
+                  "wall_s": max(r["wall_s"] for r in runs),
+                  "throughput_fps": sum(r["results"] for r in runs) / max(r["wall_s"] for r in runs),
                   "latency_ms": {"p50": max(r["latency_ms"]["p50"] for r in runs),
                                  "p99": max(r["latency_ms"]["p99"] for r in runs)}}))' |
     tee -a "$work/results.jsonl"

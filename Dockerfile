@@ -69,7 +69,8 @@ RUN tools/setup.sh
 # prometheus-cpp (core), libmicrohttpd (the /metrics endpoint), spdlog and its fmt (the server's
 # log, server/core/log.h) and OpenSSL's libcrypto (SHA-256 of the weights and of bearer tokens,
 # base/sha256.h; libgrpc29 pulls libssl3 in too, named here so that the server's own need does not
-# rest on that) come from Debian in both variants.
+# rest on that), hiredis (the session state tier's Redis client) and zlib (the snapshots' CRC) come
+# from Debian in both variants.
 # nlohmann-json and Boost.Beast + Asio (the live viewer) are header-only: nothing at run time.
 
 FROM debian:bookworm-slim AS runtime-base
@@ -83,6 +84,7 @@ RUN apt-get update -q \
       libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 \
       libprometheus-cpp-core1.0 \
       libmicrohttpd12 \
+      libhiredis0.14 zlib1g \
       libspdlog1.10 libfmt9 \
       libssl3 \
       libgomp1 \

@@ -138,6 +138,7 @@ void RunSession(MambaBevClient* client, const LoadgenOptions& options, const Fra
   SceneSender sender(client, session);
   run->tally.finish = sender.Run(next_frame, on_result);
   run->tally.without_history = sender.counts().without_history;
+  run->tally.restored = sender.counts().restored;
   run->tally.stream_restarts = sender.counts().stream_restarts;
 }
 
@@ -166,6 +167,7 @@ LoadReport Summarize(const std::vector<SessionTally>& sessions, double wall_s) {
   for (const SessionTally& session : sessions) {
     report.frames_sent += session.sent;
     report.without_history += session.without_history;
+    report.restored += session.restored;
     report.stream_restarts += session.stream_restarts;
     ++report.stream_status[absl::StatusCodeToString(session.finish.code())];
     for (const SessionTally::Result& r : session.results) {
@@ -219,6 +221,7 @@ nlohmann::ordered_json LoadReport::ToJson() const {
   for (const auto& [code, count] : errors) j["errors"][code] = count;
   j["unanswered"] = unanswered;
   j["without_history"] = without_history;
+  j["restored"] = restored;
   j["stream_restarts"] = stream_restarts;
   j["wall_s"] = wall_s;
   j["throughput_fps"] = throughput_fps;
@@ -239,9 +242,9 @@ nlohmann::ordered_json LoadReport::ToJson() const {
 std::string LoadReport::ToText() const {
   std::string text = absl::StrFormat(
       "sessions %d: %d frames sent, %d results, %d errors (%d unanswered), %d without history, "
-      "%d stream restarts in %.2f s: %.2f frames/s\n",
-      sessions, frames_sent, results, TotalErrors(), unanswered, without_history, stream_restarts,
-      wall_s, throughput_fps);
+      "%d restored, %d stream restarts in %.2f s: %.2f frames/s\n",
+      sessions, frames_sent, results, TotalErrors(), unanswered, without_history, restored,
+      stream_restarts, wall_s, throughput_fps);
   absl::StrAppendFormat(&text,
                         "  client latency ms: p50 %.1f  p90 %.1f  p99 %.1f  max %.1f  mean %.1f\n",
                         latency_ms.p50, latency_ms.p90, latency_ms.p99, latency_ms.max,

@@ -20,6 +20,8 @@
 //                ("UNKNOWN" when it ended OK); SceneSender leaves none, so unanswered is 0;
 //   without_history  OK results after a session's first frame that ran without history
 //                (the session restarted on a replica that did not know it);
+//   restored     OK results that continued a moved session from the server's session state
+//                tier (restored_history: nothing restarted);
 //   stream_restarts  StreamScene calls opened after each session's first.
 // Client latency is the time from just before Send to the result's arrival, for OK results;
 // the server split (queue, preprocess, inference, total) and batch sizes come from OK results.
@@ -64,6 +66,7 @@ struct SessionTally {
   std::vector<Result> results;
   absl::Status finish;  // SceneSender::Run's status
   int64_t without_history = 0;
+  int64_t restored = 0;
   int64_t stream_restarts = 0;
 };
 
@@ -78,6 +81,7 @@ struct LoadReport {
   std::map<std::string, int64_t> errors;  // code name -> frames
   int64_t unanswered = 0;                 // the part of `errors` that had no result
   int64_t without_history = 0;
+  int64_t restored = 0;
   int64_t stream_restarts = 0;
   double wall_s = 0.0;
   double throughput_fps = 0.0;  // results / wall_s

@@ -43,6 +43,7 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
   b.results = {Ok(40, 1, 20'000), Failed(absl::StatusCode::kOutOfRange)};
   b.finish = absl::UnavailableError("shutting down");
   b.without_history = 1;  // restarted on another replica after two reopened streams
+  a.restored = 2;         // moved twice, continued from the state tier each time
   b.stream_restarts = 2;
   SessionTally c;  // the stream ended OK yet one frame has no result
   c.sent = 1;
@@ -57,6 +58,7 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
                                                            {"UNKNOWN", 1}}));
   EXPECT_EQ(report.unanswered, 4);
   EXPECT_EQ(report.without_history, 1);
+  EXPECT_EQ(report.restored, 2);
   EXPECT_EQ(report.stream_restarts, 2);
   EXPECT_EQ(report.frames_sent, report.results + report.TotalErrors());
   EXPECT_DOUBLE_EQ(report.throughput_fps, 2.0);
@@ -80,6 +82,7 @@ TEST(SummarizeTest, EverySentFrameIsAResultOrAnError) {
   EXPECT_EQ(j["batch_sizes"]["2"], 2);
   EXPECT_EQ(j["mean_batch_size"], 1.5);
   EXPECT_EQ(j["without_history"], 1);
+  EXPECT_EQ(j["restored"], 2);
   EXPECT_EQ(j["stream_restarts"], 2);
 }
 

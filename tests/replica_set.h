@@ -13,10 +13,12 @@
 
 #include <atomic>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <optional>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -267,5 +269,65 @@ inline void StreamAcrossKill(int proxy_port, const v1::ModelInfo& info, const st
       });
   out->counts = sender.counts();
 }
+
+// `count` sessions ("<prefix>0", ...) streaming through StreamAcrossKill on threads of their own,
+// and where each ran before the kill.
+class SessionsAcrossKill {
+ public:
+  SessionsAcrossKill(int proxy_port, const v1::ModelInfo& info, const std::string& prefix,
+                     int count, int frames, int frames_before_kill)
+      : sessions_(count), before_(count) {
+    for (int s = 0; s < count; ++s) {
+      threads_.emplace_back([this, proxy_port, &info, prefix, s, frames, frames_before_kill] {
+        StreamAcrossKill(proxy_port, info, absl::StrCat(prefix, s), frames, frames_before_kill,
+                         &killed_, &answered_before_kill_, &sessions_[s]);
+      });
+    }
+  }
+  ~SessionsAcrossKill() { Join(); }
+
+  // Waits (60 s at most) until every session has its results before the kill, then records the
+  // replica each ran on; false if some had not.
+  bool AwaitAnsweredBeforeKill() {
+    const int count = static_cast<int>(sessions_.size());
+    const absl::Time deadline = absl::Now() + absl::Seconds(60);
+    while (answered_before_kill_.load() < count && absl::Now() < deadline) {
+      absl::SleepFor(absl::Milliseconds(20));
+    }
+    if (answered_before_kill_.load() < count) return false;
+    for (int s = 0; s < count; ++s) {
+      before_[s] = sessions_[s].results.back().server_id();
+      ++sessions_on_[before_[s]];
+    }
+    return true;
+  }
+  // The sessions send their frames after the kill from now on.
+  void Killed() { killed_.Notify(); }
+  void Join() {
+    if (!killed_.HasBeenNotified()) killed_.Notify();
+    for (std::thread& t : threads_) {
+      if (t.joinable()) t.join();
+    }
+  }
+
+  // After Join.
+  const std::vector<FailoverSession>& sessions() const { return sessions_; }
+  // After AwaitAnsweredBeforeKill: each session's replica before the kill, and the sessions on
+  // each replica.
+  const std::vector<std::string>& before() const { return before_; }
+  const std::map<std::string, int>& sessions_on() const { return sessions_on_; }
+  int SessionsOn(const std::string& replica) const {
+    auto it = sessions_on_.find(replica);
+    return it == sessions_on_.end() ? 0 : it->second;
+  }
+
+ private:
+  absl::Notification killed_;
+  std::atomic<int> answered_before_kill_{0};
+  std::vector<FailoverSession> sessions_;
+  std::vector<std::string> before_;
+  std::map<std::string, int> sessions_on_;
+  std::vector<std::thread> threads_;
+};
 
 }  // namespace mambabev::testing

@@ -32,7 +32,6 @@
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 #include "absl/synchronization/mutex.h"
-#include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
 #include "client/scene_sender.h"
 #include "client/scene_stream.h"
@@ -49,7 +48,6 @@ using testing::Replica;
 using testing::ReplicaSet;
 using testing::Sample;
 using testing::Shell;
-using testing::StreamAcrossKill;
 
 constexpr int kSessions = 8;
 constexpr int kFrames = 5;
@@ -245,28 +243,11 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
   const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
   ASSERT_TRUE(info.ok()) << info.status();
 
-  absl::Notification killed;
-  std::atomic<int> answered_before_kill{0};
-  std::vector<FailoverSession> sessions(kSessions);
-  std::vector<std::thread> threads;
-  for (int s = 0; s < kSessions; ++s) {
-    threads.emplace_back([&, s] {
-      StreamAcrossKill(set.proxy_port, *info, absl::StrCat("failover-", s), kFailoverFrames,
-                       kFramesBeforeKill, &killed, &answered_before_kill, &sessions[s]);
-    });
-  }
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (answered_before_kill.load() < kSessions && absl::Now() < deadline) {
-    absl::SleepFor(absl::Milliseconds(20));
-  }
-  const bool all_answered = answered_before_kill.load() == kSessions;
+  testing::SessionsAcrossKill across(set.proxy_port, *info, "failover-", kSessions,
+                                    kFailoverFrames, kFramesBeforeKill);
+  const bool all_answered = across.AwaitAnsweredBeforeKill();
   // The replica of each session before the kill, from its early results.
-  std::map<std::string, int> sessions_on;
-  std::vector<std::string> before(kSessions);
-  for (int s = 0; s < kSessions && all_answered; ++s) {
-    before[s] = sessions[s].results.back().server_id();
-    ++sessions_on[before[s]];
-  }
+  const std::vector<std::string>& before = across.before();
   // The Python client streams a longer scene from now on; its replica is the one killed, as soon
   // as it has printed kPythonBeforeKill results (the rest of its frames cross the kill).
   PythonStream python;
@@ -277,8 +258,9 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
   if (victim_index >= 0) {
     EXPECT_EQ(set.processes[victim_index]->Stop(SIGKILL, absl::Seconds(10)), 128 + SIGKILL);
   }
-  killed.Notify();
-  for (std::thread& t : threads) t.join();
+  across.Killed();
+  across.Join();
+  const std::vector<FailoverSession>& sessions = across.sessions();
   const int python_status = python.Wait();
   ASSERT_TRUE(all_answered) << set.haproxy.log();
   ASSERT_GE(victim_index, 0) << python.Text();
@@ -331,7 +313,7 @@ TEST(ReplicaSetTest, SessionsOfAKilledReplicaRestartElsewhereAndNoFrameIsLost) {
       for (const v1::FrameResult& r : o.results) EXPECT_EQ(r.server_id(), before[s]) << name;
     }
   }
-  EXPECT_EQ(restarted, sessions_on[victim]);
+  EXPECT_EQ(restarted, across.SessionsOn(victim));
 }
 
 // Rolling restart under load: each replica in turn gets a replacement (a spare slot enabled

@@ -20,7 +20,6 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
 #include "client/scene_sender.h"
 #include "tests/redis_process.h"
@@ -168,38 +167,22 @@ TEST(StateTierTest, AKilledReplicasSessionsLoseAtMostTwoFramesOfHistory) {
   const absl::StatusOr<v1::ModelInfo> info = probe->GetModelInfo();
   ASSERT_TRUE(info.ok()) << info.status();
 
-  absl::Notification killed;
-  std::atomic<int> answered_before_kill{0};
-  std::vector<FailoverSession> sessions(kSessions);
-  std::vector<std::thread> threads;
-  for (int s = 0; s < kSessions; ++s) {
-    threads.emplace_back([&, s] {
-      testing::StreamAcrossKill(set.proxy_port, *info, absl::StrCat("kill-", s), kKillFrames,
-                                kFramesBeforeKill, &killed, &answered_before_kill, &sessions[s]);
-    });
-  }
-  const absl::Time deadline = absl::Now() + absl::Seconds(60);
-  while (answered_before_kill.load() < kSessions && absl::Now() < deadline) {
-    absl::SleepFor(absl::Milliseconds(20));
-  }
-  const bool all_answered = answered_before_kill.load() == kSessions;
-  std::map<std::string, int> sessions_on;
-  std::vector<std::string> before(kSessions);
-  for (int s = 0; s < kSessions && all_answered; ++s) {
-    before[s] = sessions[s].results.back().server_id();
-    ++sessions_on[before[s]];
-  }
+  testing::SessionsAcrossKill across(set.proxy_port, *info, "kill-", kSessions, kKillFrames,
+                                    kFramesBeforeKill);
+  const bool all_answered = across.AwaitAnsweredBeforeKill();
+  const std::vector<std::string>& before = across.before();
   // The busiest replica dies.
   std::string victim;
-  for (const auto& [id, n] : sessions_on) {
-    if (victim.empty() || n > sessions_on[victim]) victim = id;
+  for (const auto& [id, n] : across.sessions_on()) {
+    if (victim.empty() || n > across.SessionsOn(victim)) victim = id;
   }
   const int victim_index = set.IndexOf(victim);
   if (victim_index >= 0) {
     EXPECT_EQ(set.processes[victim_index]->Stop(SIGKILL, absl::Seconds(10)), 128 + SIGKILL);
   }
-  killed.Notify();
-  for (std::thread& t : threads) t.join();
+  across.Killed();
+  across.Join();
+  const std::vector<FailoverSession>& sessions = across.sessions();
   ASSERT_TRUE(all_answered) << set.haproxy.log();
   ASSERT_GE(victim_index, 0);
 
@@ -228,7 +211,7 @@ TEST(StateTierTest, AKilledReplicasSessionsLoseAtMostTwoFramesOfHistory) {
     std::cout << name << ": continued on " << first.server_id() << " with " << lost
               << " frame(s) of history lost\n";
   }
-  EXPECT_EQ(moved, sessions_on[victim]);
+  EXPECT_EQ(moved, across.SessionsOn(victim));
   EXPECT_EQ(SumOf(set, "mambabev_session_state_loads_total{outcome=\"restored\"}"), moved);
 }
 
